@@ -1,0 +1,61 @@
+"""The ``artisg`` command: parse, call the library, print. Exit 0 ok, 1 task failed, 2 bad input."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Sequence
+
+from artisg.errors import ArtisgError
+
+EXIT_OK = 0
+EXIT_TASK_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def print_json(document: dict) -> None:
+    """Print one JSON document on stdout."""
+    sys.stdout.write(json.dumps(document, indent=2) + "\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from artisg.cli import graph_cmd, scene_cmd
+
+    parser = _Parser(prog="artisg", description=__doc__.split(":")[0] + ": functional scene graphs and a Franka executor.")
+    parser.add_argument("--version", action="version", version=_version())
+    verbs = parser.add_subparsers(dest="verb", metavar="COMMAND", parser_class=_Parser)
+    verbs.required = True
+    scene_cmd.add_parser(verbs)
+    graph_cmd.add_parser(verbs)
+    return parser
+
+
+def _version() -> str:
+    from artisg import __version__
+
+    return f"artisg {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or EXIT_OK)
+    except ArtisgError as exc:
+        sys.stderr.write(f"artisg: error: {exc}\n")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        sys.stderr.write("artisg: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""Object and functional element nodes of the functional scene graph (paper section III)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from artisg.errors import GraphError
+from artisg.memory.articulation import Articulation, Trajectory
+
+# Node ids are used in file keys and on the command line: keep them plain.
+NODE_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:/-]{1,128}$")
+ElementSource = Literal["seen", "interaction"]
+ELEMENT_SOURCES: tuple[str, ...] = ("seen", "interaction")
+
+
+def check_node_id(node_id: str) -> str:
+    if not isinstance(node_id, str) or not NODE_ID_PATTERN.match(node_id):
+        raise GraphError(
+            f"node id {node_id!r} is not allowed: use 1-128 characters of letters, digits and _ . : / -"
+        )
+    return node_id
+
+
+def _points(name: str, value) -> np.ndarray:
+    p = np.asarray(value, dtype=np.float32)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise GraphError(f"{name} point cloud must have shape (N, 3), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise GraphError(f"{name} point cloud contains NaN or inf")
+    return p
+
+
+def _feature(name: str, value) -> np.ndarray:
+    f = np.asarray(value, dtype=np.float32)
+    if f.ndim != 1:
+        raise GraphError(f"{name} feature must be a 1-D vector, got shape {f.shape}")
+    if not np.all(np.isfinite(f)):
+        raise GraphError(f"{name} feature contains NaN or inf")
+    return f
+
+
+@dataclass
+class ObjectNode:
+    """An object: category label, open-vocabulary feature and point cloud.
+
+    Attributes:
+        id: unique node id.
+        label: category label, e.g. "microwave".
+        feature: open-vocabulary feature vector, shape (D,), float32.
+        points: object point cloud in the world frame [m], shape (N, 3), float32.
+    """
+
+    id: str
+    label: str
+    feature: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+
+    def __post_init__(self):
+        check_node_id(self.id)
+        if not isinstance(self.label, str) or not self.label.strip():
+            raise GraphError(f"object {self.id}: label must be a non-empty string")
+        self.feature = _feature(f"object {self.id}", self.feature)
+        self.points = _points(f"object {self.id}", self.points)
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """Centroid of the point cloud [m], shape (3,); NaN-free only if points exist."""
+        if len(self.points) == 0:
+            raise GraphError(f"object {self.id} has no points")
+        return self.points.mean(axis=0).astype(float)
+
+
+@dataclass
+class ElementNode:
+    """A functional element (handle, knob, button, edge...) under exactly one parent object.
+
+    Attributes:
+        id: unique node id.
+        label: functional label, e.g. "handle".
+        parent_id: id of the parent object node (the edge element -> object).
+        feature: open-vocabulary feature vector, shape (D,), float32.
+        points: element point cloud in the world frame [m], shape (N, 3), float32.
+        articulation: how it moves, once known.
+        trajectory: the demonstrated tip trajectory, once demonstrated.
+        source: "seen" (found in the static scan) or "interaction" (discovered by a demonstration).
+        n_demonstrations: how many demonstrations contributed to the articulation.
+    """
+
+    id: str
+    label: str
+    parent_id: str
+    feature: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    articulation: Articulation | None = None
+    trajectory: Trajectory | None = None
+    source: ElementSource = "seen"
+    n_demonstrations: int = 0
+
+    def __post_init__(self):
+        check_node_id(self.id)
+        check_node_id(self.parent_id)
+        if not isinstance(self.label, str) or not self.label.strip():
+            raise GraphError(f"element {self.id}: label must be a non-empty string")
+        if self.source not in ELEMENT_SOURCES:
+            raise GraphError(
+                f"element {self.id}: source {self.source!r} is not one of {', '.join(ELEMENT_SOURCES)}"
+            )
+        if self.articulation is not None and not isinstance(self.articulation, Articulation):
+            raise GraphError(f"element {self.id}: articulation must be an Articulation")
+        if self.trajectory is not None and not isinstance(self.trajectory, Trajectory):
+            raise GraphError(f"element {self.id}: trajectory must be a Trajectory")
+        if int(self.n_demonstrations) < 0:
+            raise GraphError(f"element {self.id}: n_demonstrations must be >= 0")
+        self.n_demonstrations = int(self.n_demonstrations)
+        self.feature = _feature(f"element {self.id}", self.feature)
+        self.points = _points(f"element {self.id}", self.points)
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """Centroid of the element [m], shape (3,): its points, else the first demonstrated pose."""
+        if len(self.points):
+            return self.points.mean(axis=0).astype(float)
+        if self.trajectory is not None:
+            return self.trajectory.positions[0].copy()
+        raise GraphError(f"element {self.id} has neither points nor a trajectory")
