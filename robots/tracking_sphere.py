@@ -1,0 +1,519 @@
+"""The ArUco tracking sphere: rhombicuboctahedron geometry, its marker layout, and 2D-3D correspondences.
+
+Sphere frame: origin at the polyhedron centre; the six axis-aligned square faces
+have outward normals +-x, +-y, +-z. Faces (and marker ids, in this order):
+6 axis squares, 12 edge squares (normals (+-1, +-1, 0)/sqrt2 and permutations),
+8 triangles (normals (+-1, +-1, +-1)/sqrt3).
+
+Marker corners follow cv2.aruco's order: top-left, top-right, bottom-right,
+bottom-left as seen looking at the face from outside, so that
+``(c1 - c0) x (c3 - c0)`` points into the sphere. A marker's "up" on a square
+face is the sphere's +z projected onto the face (+y for the +-z faces); on a
+triangle it points from the base edge to the vertex with the largest |z|, and
+the marker sits on that base edge, as large as the margin allows.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import cv2
+import numpy as np
+
+from artisg.errors import RobotModelError
+
+FaceKind = Literal["square", "triangle"]
+CORNER_ORDER: tuple[str, ...] = ("top_left", "top_right", "bottom_right", "bottom_left")
+LAYOUT_FORMAT = "artisg.marker_layout"
+LAYOUT_VERSION = 1
+DEFAULT_LAYOUT_PATH = Path(__file__).with_name("data") / "umi_sphere_layout.json"
+
+# Tolerance on | |n| - 1 | for a stored face normal.
+NORMAL_NORM_TOL = 1e-3
+# Vertices within this distance [m] of a face's support plane belong to the face.
+_FACE_PLANE_TOL = 1e-9
+# A normal this close to unit length is taken as stored, not renormalised.
+_UNIT_EXACT_TOL = 1e-12
+
+
+class MarkerLayoutError(RobotModelError):
+    """A marker layout (usually its JSON file) is missing or invalid; the message names the file."""
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+def aruco_dictionary(name: str):
+    """The predefined cv2.aruco dictionary called ``name`` (e.g. "DICT_4X4_50")."""
+    if not name.startswith("DICT_") or not isinstance(getattr(cv2.aruco, name, None), int):
+        valid = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
+        raise RobotModelError(f"unknown ArUco dictionary {name!r}; choose one of {', '.join(valid)}")
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+
+
+@dataclass(frozen=True)
+class SphereDesign:
+    """The printed sphere: size, marker margins and dictionary.
+
+    Attributes:
+        edge_length: polyhedron edge [m]; the sphere is edge*(1+sqrt2) across opposite faces.
+        square_margin: white border between a square face's edge and its marker [m].
+        triangle_margin: white border between a triangle face's edges and its marker [m].
+        dictionary: cv2.aruco predefined dictionary name.
+        first_id: marker id of face 0; faces carry ids first_id .. first_id+25.
+    """
+
+    edge_length: float = 0.038
+    square_margin: float = 0.004
+    triangle_margin: float = 0.002
+    dictionary: str = "DICT_4X4_50"
+    first_id: int = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.edge_length) and self.edge_length > 0):
+            raise RobotModelError(f"sphere edge_length must be > 0 [m], got {self.edge_length}")
+        if not 0 <= self.square_margin < self.edge_length / 2:
+            raise RobotModelError(
+                f"square_margin must be in [0, {self.edge_length / 2}) [m], got {self.square_margin}"
+            )
+        if not 0 <= self.triangle_margin < self.edge_length * np.sqrt(3) / 6:
+            raise RobotModelError(
+                f"triangle_margin must be in [0, {self.edge_length * np.sqrt(3) / 6:.4f}) [m], "
+                f"got {self.triangle_margin}"
+            )
+        n_markers = aruco_dictionary(self.dictionary).bytesList.shape[0]
+        if not 0 <= self.first_id <= n_markers - 26:
+            raise RobotModelError(
+                f"first_id must be in [0, {n_markers - 26}] for {self.dictionary} ({n_markers} markers), "
+                f"got {self.first_id}"
+            )
+
+    @property
+    def across_faces(self) -> float:
+        """Distance between opposite square faces [m]."""
+        return self.edge_length * (1.0 + np.sqrt(2.0))
+
+    @property
+    def circumradius(self) -> float:
+        """Centre-to-vertex distance [m]."""
+        return 0.5 * self.edge_length * np.sqrt(5.0 + 2.0 * np.sqrt(2.0))
+
+    @property
+    def square_marker_side(self) -> float:
+        """Side of the black square of a square-face marker [m]."""
+        return self.edge_length - 2.0 * self.square_margin
+
+    @property
+    def triangle_marker_side(self) -> float:
+        """Side of the black square of a triangle-face marker [m].
+
+        The square stands on the base edge at distance margin; its top corners are
+        at distance margin from the two slanted edges.
+        """
+        s3 = np.sqrt(3.0)
+        return (s3 * self.edge_length / 2.0 - 3.0 * self.triangle_margin) / (1.0 + s3 / 2.0)
+
+
+DEFAULT_DESIGN = SphereDesign()
+
+
+@dataclass(frozen=True)
+class SphereFace:
+    """One face of the polyhedron in the sphere frame.
+
+    Attributes:
+        kind: "square" or "triangle".
+        vertices_sphere: corners [m], shape (4, 3) or (3, 3), counter-clockwise seen from outside.
+        normal_sphere: outward unit normal, shape (3,).
+    """
+
+    kind: FaceKind
+    vertices_sphere: np.ndarray
+    normal_sphere: np.ndarray
+
+
+def _face_normals() -> list[tuple[FaceKind, np.ndarray]]:
+    out: list[tuple[FaceKind, np.ndarray]] = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            n = np.zeros(3)
+            n[axis] = sign
+            out.append(("square", n))
+    for zero_axis in (2, 1, 0):
+        for s1 in (1.0, -1.0):
+            for s2 in (1.0, -1.0):
+                n = np.zeros(3)
+                a, b = [k for k in range(3) if k != zero_axis]
+                n[a], n[b] = s1, s2
+                out.append(("square", n / np.sqrt(2.0)))
+    for sx in (1.0, -1.0):
+        for sy in (1.0, -1.0):
+            for sz in (1.0, -1.0):
+                out.append(("triangle", np.array([sx, sy, sz]) / np.sqrt(3.0)))
+    return out
+
+
+def rhombicuboctahedron_vertices(edge_length: float) -> np.ndarray:
+    """The 24 vertices [m], shape (24, 3): all permutations of (+-1, +-1, +-(1+sqrt2)) * edge/2."""
+    big = 1.0 + np.sqrt(2.0)
+    verts = []
+    for big_axis in range(3):
+        for s0 in (1.0, -1.0):
+            for s1 in (1.0, -1.0):
+                for s2 in (1.0, -1.0):
+                    v = np.array([s0, s1, s2])
+                    v[big_axis] *= big
+                    verts.append(v)
+    return 0.5 * edge_length * np.array(verts)
+
+
+def rhombicuboctahedron_faces(edge_length: float) -> tuple[SphereFace, ...]:
+    """The 26 faces in marker order (6 axis squares, 12 edge squares, 8 triangles)."""
+    verts = rhombicuboctahedron_vertices(edge_length)
+    faces = []
+    for kind, n in _face_normals():
+        support = verts @ n
+        on_face = verts[support > support.max() - _FACE_PLANE_TOL * max(edge_length, 1.0)]
+        expected = 4 if kind == "square" else 3
+        if len(on_face) != expected:  # cannot happen for a valid edge_length; guards the construction
+            raise RobotModelError(f"face {n.tolist()} has {len(on_face)} vertices, expected {expected}")
+        centre = on_face.mean(axis=0)
+        e1 = on_face[0] - centre
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        angles = np.arctan2((on_face - centre) @ e2, (on_face - centre) @ e1)
+        faces.append(SphereFace(kind, on_face[np.argsort(angles)], n))
+    return tuple(faces)
+
+
+def _marker_frame(face: SphereFace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Marker centre [m] and in-plane unit axes (right, up) of a face's marker, seen from outside."""
+    n = face.normal_sphere
+    v = face.vertices_sphere
+    if face.kind == "square":
+        ref = np.array([0.0, 1.0, 0.0]) if abs(n[2]) > 0.99 else np.array([0.0, 0.0, 1.0])
+        up = ref - (ref @ n) * n
+        up /= np.linalg.norm(up)
+        return v.mean(axis=0), np.cross(up, n), up
+    apex_i = int(np.argmax(np.abs(v[:, 2])))
+    base_mid = np.delete(v, apex_i, axis=0).mean(axis=0)
+    up = v[apex_i] - base_mid
+    up /= np.linalg.norm(up)
+    return base_mid, np.cross(up, n), up
+
+
+@dataclass(frozen=True)
+class MarkerLayout:
+    """Where every marker sits on the sphere: the data a pose solver needs.
+
+    Attributes:
+        dictionary: cv2.aruco predefined dictionary name.
+        ids: marker ids, shape (N,), unique.
+        corners_sphere: marker corners in the sphere frame [m], shape (N, 4, 3), in
+            cv2.aruco order (top-left, top-right, bottom-right, bottom-left seen from outside).
+        normals_sphere: outward unit face normals, shape (N, 3).
+    """
+
+    dictionary: str
+    ids: np.ndarray
+    corners_sphere: np.ndarray
+    normals_sphere: np.ndarray
+
+    def __post_init__(self):
+        for name in ("ids", "corners_sphere", "normals_sphere"):
+            a = np.array(getattr(self, name), dtype=int if name == "ids" else float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "_row", {int(i): k for k, i in enumerate(self.ids)})
+
+    def __eq__(self, other) -> bool:
+        return (
+            isinstance(other, MarkerLayout)
+            and self.dictionary == other.dictionary
+            and np.array_equal(self.ids, other.ids)
+            and np.array_equal(self.corners_sphere, other.corners_sphere)
+            and np.array_equal(self.normals_sphere, other.normals_sphere)
+        )
+
+    __hash__ = None
+
+    def __contains__(self, marker_id) -> bool:
+        return int(marker_id) in self._row
+
+    def corners_of(self, marker_id: int) -> np.ndarray:
+        """Corners of one marker in the sphere frame [m], shape (4, 3)."""
+        if int(marker_id) not in self._row:
+            raise RobotModelError(f"marker id {marker_id} is not in the layout (ids {self.ids.tolist()})")
+        return self.corners_sphere[self._row[int(marker_id)]]
+
+    def marker_sides(self) -> np.ndarray:
+        """Mean edge length of every marker [m], shape (N,)."""
+        c = self.corners_sphere
+        return np.linalg.norm(c - np.roll(c, -1, axis=1), axis=2).mean(axis=1)
+
+
+def generate_layout(design: SphereDesign = DEFAULT_DESIGN) -> MarkerLayout:
+    """The nominal layout of a sphere printed to ``design``."""
+    corners, normals = [], []
+    for face in rhombicuboctahedron_faces(design.edge_length):
+        anchor, right, up = _marker_frame(face)
+        if face.kind == "square":
+            centre, h = anchor, design.square_marker_side / 2.0
+        else:
+            h = design.triangle_marker_side / 2.0
+            centre = anchor + up * (design.triangle_margin + h)
+        corners.append(
+            [centre + h * (-right + up), centre + h * (right + up), centre + h * (right - up), centre + h * (-right - up)]
+        )
+        normals.append(face.normal_sphere)
+    ids = np.arange(design.first_id, design.first_id + len(corners))
+    return MarkerLayout(design.dictionary, ids, np.array(corners), np.array(normals))
+
+
+def layout_to_dict(layout: MarkerLayout) -> dict:
+    """A JSON-ready dict of the layout (metres, sphere frame)."""
+    return {
+        "format": LAYOUT_FORMAT,
+        "version": LAYOUT_VERSION,
+        "frame": "sphere (origin at the polyhedron centre)",
+        "units": "m",
+        "dictionary": layout.dictionary,
+        "corner_order": list(CORNER_ORDER),
+        "markers": [
+            {
+                "id": int(i),
+                "corners": layout.corners_sphere[k].tolist(),
+                "normal": layout.normals_sphere[k].tolist(),
+            }
+            for k, i in enumerate(layout.ids)
+        ],
+    }
+
+
+def save_layout(layout: MarkerLayout, path: str | Path) -> None:
+    """Write ``layout`` as JSON to ``path``, one marker a line."""
+    doc = layout_to_dict(layout)
+    markers = doc.pop("markers")
+    head = json.dumps(doc, indent=1)[:-2]  # drop the closing "\n}"
+    body = ",\n".join("  " + json.dumps(m) for m in markers)
+    Path(path).write_text(f'{head},\n "markers": [\n{body}\n ]\n}}\n')
+
+
+def _check_markers(path, markers, dictionary: str) -> MarkerLayout:
+    if not isinstance(markers, list) or not markers:
+        raise MarkerLayoutError(path, "'markers' must be a non-empty list")
+    n_dict = aruco_dictionary(dictionary).bytesList.shape[0]
+    ids, corners, normals = [], [], []
+    for k, m in enumerate(markers):
+        if not isinstance(m, dict) or not {"id", "corners", "normal"} <= m.keys():
+            raise MarkerLayoutError(path, f"marker #{k} must be an object with 'id', 'corners', 'normal'")
+        mid = m["id"]
+        if not isinstance(mid, int) or isinstance(mid, bool) or not 0 <= mid < n_dict:
+            raise MarkerLayoutError(path, f"marker #{k}: id {mid!r} is not an integer in [0, {n_dict}) of {dictionary}")
+        try:
+            c = np.array(m["corners"], dtype=float)
+            n = np.array(m["normal"], dtype=float)
+        except (TypeError, ValueError) as e:
+            raise MarkerLayoutError(path, f"marker id {mid}: corners/normal are not numbers ({e})") from None
+        if c.shape != (4, 3) or n.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
+            raise MarkerLayoutError(
+                path, f"marker id {mid}: corners must be 4x3 and normal 3 finite numbers, got {c.shape}, {n.shape}"
+            )
+        if abs(np.linalg.norm(n) - 1.0) > NORMAL_NORM_TOL:
+            raise MarkerLayoutError(path, f"marker id {mid}: normal {n.tolist()} is not a unit vector")
+        if np.cross(c[1] - c[0], c[3] - c[0]) @ n >= 0:
+            raise MarkerLayoutError(
+                path,
+                f"marker id {mid}: corners are not in the order {', '.join(CORNER_ORDER)} seen from outside "
+                "(they turn the wrong way about the outward normal)",
+            )
+        ids.append(mid)
+        corners.append(c)
+        norm = np.linalg.norm(n)
+        normals.append(n if abs(norm - 1.0) < _UNIT_EXACT_TOL else n / norm)  # keep stored unit normals bit-exact
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise MarkerLayoutError(path, f"duplicate marker ids {dup}")
+    return MarkerLayout(dictionary, np.array(ids), np.array(corners), np.array(normals))
+
+
+def load_layout(path: str | Path = DEFAULT_LAYOUT_PATH) -> MarkerLayout:
+    """Read and validate a layout JSON file (e.g. a calibration of a real print)."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise MarkerLayoutError(path, "file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise MarkerLayoutError(path, f"cannot read JSON ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != LAYOUT_FORMAT:
+        raise MarkerLayoutError(path, f"not a marker layout (expected format {LAYOUT_FORMAT!r})")
+    if doc.get("version") != LAYOUT_VERSION:
+        raise MarkerLayoutError(path, f"layout version {doc.get('version')!r} is not supported (expected {LAYOUT_VERSION})")
+    if doc.get("units") != "m":
+        raise MarkerLayoutError(path, f"units must be 'm', got {doc.get('units')!r}")
+    if doc.get("corner_order") != list(CORNER_ORDER):
+        raise MarkerLayoutError(path, f"corner_order must be {list(CORNER_ORDER)}, got {doc.get('corner_order')!r}")
+    dictionary = doc.get("dictionary")
+    if not isinstance(dictionary, str):
+        raise MarkerLayoutError(path, f"'dictionary' must be a cv2.aruco dictionary name, got {dictionary!r}")
+    try:
+        aruco_dictionary(dictionary)
+    except RobotModelError as e:
+        raise MarkerLayoutError(path, str(e)) from None
+    return _check_markers(path, doc.get("markers"), dictionary)
+
+
+@dataclass(frozen=True)
+class MarkerCorrespondences:
+    """Matched 2D-3D points for a PnP solve; row 4k+j is corner j of marker ``marker_ids[k]``.
+
+    Attributes:
+        object_points_sphere: corner positions in the sphere frame [m], shape (4M, 3).
+        image_points: detected corner pixels [px], shape (4M, 2).
+        marker_ids: the matched marker ids, shape (M,).
+    """
+
+    object_points_sphere: np.ndarray
+    image_points: np.ndarray
+    marker_ids: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.marker_ids)
+
+
+def marker_correspondences(layout: MarkerLayout, ids, corners_image: Sequence) -> MarkerCorrespondences:
+    """Pair detected markers with the layout's 3D corners.
+
+    Args:
+        layout: the sphere's marker layout.
+        ids: detected ids as cv2.aruco returns them, shape (K, 1) or (K,), or None.
+        corners_image: K corner arrays [px], each shape (1, 4, 2) or (4, 2), in cv2.aruco order.
+
+    Ids not in the layout are ignored; an id detected more than once is ambiguous
+    and dropped altogether.
+    """
+    ids_flat = np.zeros(0, dtype=int) if ids is None else np.asarray(ids, dtype=int).reshape(-1)
+    if len(ids_flat) != len(corners_image):
+        raise RobotModelError(f"got {len(ids_flat)} ids but {len(corners_image)} corner sets")
+    counts = {int(i): int(np.sum(ids_flat == i)) for i in ids_flat}
+    obj, img, matched = [], [], []
+    for mid, c in zip(ids_flat, corners_image):
+        if mid not in layout or counts[int(mid)] != 1:
+            continue
+        c = np.asarray(c, dtype=float).reshape(-1, 2)
+        if c.shape != (4, 2):
+            raise RobotModelError(f"marker {mid}: expected 4 corners, got shape {np.shape(c)}")
+        obj.append(layout.corners_of(mid))
+        img.append(c)
+        matched.append(int(mid))
+    return MarkerCorrespondences(
+        np.array(obj, dtype=float).reshape(-1, 3),
+        np.array(img, dtype=float).reshape(-1, 2),
+        np.array(matched, dtype=int),
+    )
+
+
+REFINEMENTS: tuple[str, ...] = ("none", "subpix", "contour", "apriltag")
+# cv2.aruco's CORNER_REFINE_APRILTAG reports corners with (0, 0) at the top-left edge of the
+# image, not at the centre of the top-left pixel as the other methods and solvePnP do:
+# measured +0.50 px on synthetic markers; uncorrected it costs ~0.4 mm at 0.6 m.
+APRILTAG_CORNER_OFFSET_PX = 0.5
+
+
+class SphereMarkerDetector:
+    """Finds the layout's markers in an image and pairs their corners with the 3D layout.
+
+    Corners come back in the pixel-centre convention of solvePnP whatever the refinement.
+    Measured on rendered 640x480 views of the 9 cm sphere at 0.6 m (markers ~30 px wide),
+    SQPNP + LM pose error, median: "apriltag" (default) 0.45 mm / 0.21 deg, "subpix"
+    3.1 mm / 0.53 deg, "none" 4.7 mm / 0.45 deg.
+    """
+
+    def __init__(self, layout: MarkerLayout, refinement: str = "apriltag"):
+        if refinement not in REFINEMENTS:
+            raise RobotModelError(f"unknown corner refinement {refinement!r}; choose one of {', '.join(REFINEMENTS)}")
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = {
+            "none": cv2.aruco.CORNER_REFINE_NONE,
+            "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+            "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+            "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+        }[refinement]
+        self.layout = layout
+        self.refinement = refinement
+        self._offset = APRILTAG_CORNER_OFFSET_PX if refinement == "apriltag" else 0.0
+        self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(layout.dictionary), params)
+
+    def detect(self, image: np.ndarray) -> MarkerCorrespondences:
+        """Correspondences for one image: uint8 grey (H, W) or RGB (H, W, 3)."""
+        img = np.asarray(image)
+        if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+            raise RobotModelError(f"expected a uint8 grey (H, W) or RGB (H, W, 3) image, got {img.dtype} {img.shape}")
+        grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        corners, ids, _ = self._detector.detectMarkers(grey)
+        corners = [np.asarray(c, dtype=float) - self._offset for c in corners]
+        return marker_correspondences(self.layout, ids, corners)
+
+
+@dataclass(frozen=True)
+class MarkerAtlas:
+    """One texture image holding every face's marker, and each face's texture coordinates.
+
+    Attributes:
+        image: RGB texture, uint8, shape (H, W, 3); row 0 is the top of the image.
+        face_uv: per face (marker order), texture coordinates of its vertices, shape (n, 2),
+            as (x, y) fractions of the width/height measured from the image's top-left.
+    """
+
+    image: np.ndarray
+    face_uv: tuple[np.ndarray, ...]
+
+
+def marker_atlas(design: SphereDesign = DEFAULT_DESIGN, px_per_m: float = 4000.0, pad_px: int = 12) -> MarkerAtlas:
+    """Draw every face of ``design`` (white, with its marker) into one texture atlas.
+
+    The marker image is pasted on whole pixels; each face's texture coordinates are
+    then derived from the layout (the marker's corners), so the rendered marker and
+    the layout agree exactly. px_per_m: nominal print resolution [px/m].
+    """
+    dictionary = aruco_dictionary(design.dictionary)
+    cells = dictionary.markerSize + 2
+    layout = generate_layout(design)
+    faces = rhombicuboctahedron_faces(design.edge_length)
+    placements = []
+    for k, face in enumerate(faces):
+        c = layout.corners_sphere[k]
+        side = np.linalg.norm(c[1] - c[0])
+        right = (c[1] - c[0]) / side
+        down = (c[3] - c[0]) / np.linalg.norm(c[3] - c[0])
+        side_px = max(cells, int(round(side * px_per_m / cells)) * cells)
+        scale = side_px / side  # [px/m], exact for this face
+        uv = np.stack([(face.vertices_sphere - c[0]) @ right, (face.vertices_sphere - c[0]) @ down], axis=1) * scale
+        placements.append((side_px, scale, uv))
+    extent = np.array([p[2].max(axis=0) - p[2].min(axis=0) for p in placements])  # face bounding boxes [px]
+    tile = int(np.ceil(extent.max())) + 2 * pad_px
+    n_cols = int(np.ceil(np.sqrt(len(faces))))
+    n_rows = int(np.ceil(len(faces) / n_cols))
+    image = np.full((n_rows * tile, n_cols * tile), 255, dtype=np.uint8)
+    face_uv = []
+    for k, (side_px, scale, uv) in enumerate(placements):
+        # marker top-left on a whole pixel, the face's bounding box centred in its tile
+        offset = np.floor((tile - extent[k]) / 2.0 - uv.min(axis=0)).astype(int)
+        x0 = (k % n_cols) * tile + int(offset[0])
+        y0 = (k // n_cols) * tile + int(offset[1])
+        image[y0 : y0 + side_px, x0 : x0 + side_px] = cv2.aruco.generateImageMarker(
+            dictionary, int(layout.ids[k]), side_px, borderBits=1
+        )
+        face_uv.append((uv + [x0, y0]) / [image.shape[1], image.shape[0]])
+    return MarkerAtlas(np.repeat(image[:, :, None], 3, axis=2), tuple(face_uv))
+
+
+if __name__ == "__main__":  # regenerate the stored nominal layout: python -m robots.tracking_sphere
+    save_layout(generate_layout(), DEFAULT_LAYOUT_PATH)
+    print(f"wrote {DEFAULT_LAYOUT_PATH}")
