@@ -31,3 +31,7 @@ class GraphError(ArtisgError):
 
 class RobotModelError(ArtisgError):
     """A robot or tool model cannot be found or built."""
+
+
+class EncoderUnavailableError(ArtisgError):
+    """An encoder's model files or runtime packages are not installed."""
