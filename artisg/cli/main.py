@@ -27,13 +27,14 @@ def print_json(document: dict) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from artisg.cli import graph_cmd, query_cmd, scene_cmd
+    from artisg.cli import graph_cmd, query_cmd, scan_cmd, scene_cmd
 
     parser = _Parser(prog="artisg", description=__doc__.split(":")[0] + ": functional scene graphs and a Franka executor.")
     parser.add_argument("--version", action="version", version=_version())
     verbs = parser.add_subparsers(dest="verb", metavar="COMMAND", parser_class=_Parser)
     verbs.required = True
     scene_cmd.add_parser(verbs)
+    scan_cmd.add_parser(verbs)
     graph_cmd.add_parser(verbs)
     query_cmd.add_parser(verbs)
     return parser

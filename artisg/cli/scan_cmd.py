@@ -1,0 +1,71 @@
+"""``artisg scan``: walk a simulated person with a head-mounted RGB-D camera through a scene and write a scan folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from artisg.errors import InputError
+
+# The scan's random streams are drawn from (SCAN_RNG_TAG, seed): the same --seed gives the same scene and scan,
+# and the scan's draws are not the scene's.
+SCAN_RNG_TAG = 0x5CA7
+# Mirrors of artisg.sim.scanner / sensor_noise constants, so that building the parser imports no renderer
+# (tests/test_sim_scanner.py checks they agree).
+DEFAULT_FRAMES = 160
+MAX_FRAMES = 20000
+NOISE_CHOICES = ("default", "none")
+
+
+def add_parser(verbs) -> None:
+    scan = verbs.add_parser("scan", help="scan a simulated scene into a posed RGB-D scan folder",
+                            description="Walk a simulated person with a head-mounted 640x480 RGB-D camera through "
+                                        "SCENE and write a scan folder (format: docs/scan_format.md).")
+    scan.add_argument("scene", help="a built-in scene name (see 'artisg scene list') or a user MJCF file")
+    scan.add_argument("--seed", type=int, default=0, help="scene and scan seed (default 0)")
+    scan.add_argument("--frames", type=int, default=DEFAULT_FRAMES,
+                      help=f"number of frames, 1..{MAX_FRAMES} (default {DEFAULT_FRAMES})")
+    scan.add_argument("--noise", default="default", choices=NOISE_CHOICES,
+                      help="sensor and pose noise: 'default' (consumer RGB-D camera + SLAM) or 'none' (default: "
+                           "default)")
+    scan.add_argument("--no-instances", action="store_true",
+                      help="do not write the per-pixel object-instance images (the instance segmenter's output)")
+    scan.add_argument("--out", type=Path, required=True, help="scan folder to write (replaced if it is a scan)")
+    scan.add_argument("--truth", type=Path, default=None,
+                      help="also write the true camera poses to this JSON file, outside the scan folder "
+                           "(for evaluators)")
+    scan.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
+    scan.set_defaults(run=_scan)
+
+
+def _scan(args) -> int:
+    from artisg.cli.main import print_json
+
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if not 1 <= args.frames <= MAX_FRAMES:
+        raise InputError(f"--frames must be between 1 and {MAX_FRAMES}, got {args.frames}")
+    if not args.out.parent.is_dir():
+        raise InputError(f"--out folder's parent {args.out.parent} does not exist")
+    if args.truth is not None and not args.truth.parent.is_dir():
+        raise InputError(f"--truth folder {args.truth.parent} does not exist")
+
+    import numpy as np
+
+    from artisg.sim.scanner import scan_scene
+    from artisg.sim.scene import build_scene
+    from artisg.sim.sensor_noise import SensorNoise
+
+    noise = SensorNoise.preset(args.noise)
+    scene = build_scene(args.scene, seed=args.seed)
+    out = scan_scene(scene, args.out, n_frames=args.frames, noise=noise,
+                     rng=np.random.default_rng([SCAN_RNG_TAG, args.seed]), with_instances=not args.no_instances,
+                     progress=not args.json, truth_path=args.truth)
+    if args.json:
+        doc = {"scan": str(out), "frames": args.frames, "scene": args.scene, "seed": args.seed, "noise": args.noise}
+        if args.truth is not None:
+            doc["truth"] = str(args.truth)
+        print_json(doc)
+    else:
+        print(f"{args.scene} (seed {args.seed}): wrote {args.frames} frames to {out}"
+              + (f"; true poses in {args.truth}" if args.truth is not None else ""))
+    return 0
