@@ -1,0 +1,82 @@
+"""``artisg track``: track the gripper tip through a demonstration folder and estimate the articulation."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+TRACK_COLUMNS = "x y z qx qy qz qw t quality"
+
+
+def add_parser(verbs) -> None:
+    p = verbs.add_parser("track", help="track the UMI tip through a demonstration folder (sphere PnP + Kalman filter)")
+    p.add_argument("demo", metavar="DEMO_DIR", help="a demonstration folder (docs/demo_format.md)")
+    p.add_argument("--out", metavar="FILE",
+                   help=f"write the grasped track as text rows '{TRACK_COLUMNS}' (readable by artisg estimate)")
+    p.add_argument("--all-frames", action="store_true", help="with --out: write every frame, not only grasped ones")
+    p.add_argument("--no-smooth", action="store_true", help="forward (causal) filter only, no RTS smoother")
+    p.add_argument("--refinement", default="apriltag", help="ArUco corner refinement: none, subpix, contour, apriltag")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_track)
+
+
+def track_text(trajectory) -> str:
+    """Track-file text of a Trajectory: a header comment, then rows x y z qx qy qz qw t quality."""
+    buf = io.StringIO()
+    buf.write(f"# artisg track: T_world_tip per frame [m; quaternion xyzw; s; 0..1]\n# {TRACK_COLUMNS}\n")
+    rows = np.concatenate([trajectory.poses, trajectory.t[:, None], trajectory.quality[:, None]], axis=1)
+    np.savetxt(buf, rows, fmt=["%.6f"] * 3 + ["%.8f"] * 4 + ["%.6f", "%.4f"])
+    return buf.getvalue()
+
+
+def _track(args) -> int:
+    from artisg.atomic import atomic_write_bytes
+    from artisg.cli.estimate_cmd import estimate_document
+    from artisg.cli.main import print_json
+    from artisg.demo import load_demo
+    from artisg.errors import ArtisgError
+    from artisg.tracking import TrackOptions, track_demo
+
+    options = TrackOptions(refinement=args.refinement, smooth=not args.no_smooth)
+    demo = load_demo(args.demo)
+    result = track_demo(demo, options=options, progress=not (args.json or args.quiet))
+    grasped = result.grasped_trajectory()
+    if args.out:
+        atomic_write_bytes(args.out, track_text(result.trajectory if args.all_frames else grasped).encode())
+    articulation, problem = None, None
+    try:
+        from artisg.articulation import estimate_from_trajectory
+
+        articulation = estimate_document(estimate_from_trajectory(grasped))
+    except ArtisgError as exc:  # a track that does not move is an outcome, not a failed command
+        problem = str(exc)
+    doc = {
+        "n_frames": len(result.status),
+        "n_measured": result.count("measured"),
+        "n_rejected": result.count("rejected"),
+        "n_predicted": result.count("predicted"),
+        "duration_s": result.duration_s,
+        "out": args.out,
+        "articulation": articulation,
+    }
+    if problem:
+        doc["articulation_error"] = problem
+    if args.json:
+        print_json(doc)
+        return 0
+    print(f"frames          {doc['n_frames']} over {doc['duration_s']:.2f} s: {doc['n_measured']} measured, "
+          f"{doc['n_rejected']} rejected, {doc['n_predicted']} predicted")
+    ok = np.isfinite(result.reprojection_rms_px)
+    if ok.any():
+        print(f"reprojection    median {np.median(result.reprojection_rms_px[ok]):.3f} px, "
+              f"markers per frame {int(np.median(result.n_markers[ok]))} (median)")
+    if articulation:
+        print(f"articulation    {articulation['type']}, range {articulation['range']:.4f}, "
+              f"axis direction {np.round(articulation['axis']['direction'], 4).tolist()}")
+    else:
+        print(f"articulation    none: {problem}")
+    if args.out:
+        print(f"track           {args.out}")
+    return 0

@@ -1,0 +1,311 @@
+"""The demonstration folder: a scan folder plus demo.json and the gripper's marker layout; validated reader and writer.
+
+Layout (documented in docs/demo_format.md)::
+
+    DEMO_DIR/
+      scan.json            a scan folder (artisg.scan): intrinsics, frames (colour, depth, t, T_world_cam)
+      color/000000.png     8-bit RGB
+      depth/000000.png     16-bit depth, millimetres, 0 = no reading
+      demo.json            format, version, fps, registration, per-frame stream index and grasp flag,
+                           the fixed anchor marker, the gripper calibration
+      sphere_layout.json   the tracking sphere's marker layout (robots.tracking_sphere format)
+
+Camera poses are SLAM poses ``T_world_cam`` (OpenCV camera frame) in the demo's SLAM
+world frame; registration to the scan frame is described by ``registration``. A
+demonstration folder never holds ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from artisg.errors import ArtisgError, RobotModelError
+from artisg.scan.folder import SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, load_scan
+from robots.camera import PinholeIntrinsics
+from robots.tracking_sphere import MarkerLayout, MarkerLayoutError, aruco_dictionary, load_layout, save_layout
+
+DEMO_FORMAT_NAME = "artisg-demo"
+DEMO_FORMAT_VERSION = 1
+DEMO_JSON = "demo.json"
+LAYOUT_JSON = "sphere_layout.json"
+REGISTRATIONS: tuple[str, ...] = ("anchor", "shared")
+MAX_FPS = 1000.0  # [Hz]
+# scan.json timestamps vs stream index / fps [s]: both are written from the same float.
+TIME_TOL_S = 1e-6
+RIGID_TOL = 1e-6
+ANCHOR_CORNER_ORDER: tuple[str, ...] = ("top_left", "top_right", "bottom_right", "bottom_left")
+
+
+class DemoError(ArtisgError):
+    """A demonstration folder is missing a file, or a file is malformed or inconsistent; names the file."""
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        super().__init__(f"{self.path}: {problem}")
+
+
+@dataclass(frozen=True)
+class AnchorMarker:
+    """The fixed ArUco marker on the wall that registers a demonstration to the scan frame.
+
+    Marker frame: origin at the marker centre, x right and y up as seen facing it, z out of
+    the wall (OpenCV's ArUco convention). ``side_m`` is the black square's side (its
+    one-cell black border included).
+
+    Attributes:
+        dictionary: cv2.aruco predefined dictionary name, e.g. "DICT_4X4_50".
+        marker_id: the marker's id in that dictionary.
+        side_m: marker side [m].
+    """
+
+    dictionary: str
+    marker_id: int
+    side_m: float
+
+    def __post_init__(self):
+        try:
+            n = aruco_dictionary(self.dictionary).bytesList.shape[0]
+        except RobotModelError as exc:
+            raise DemoError("anchor", str(exc)) from None
+        if isinstance(self.marker_id, bool) or not isinstance(self.marker_id, (int, np.integer)) \
+                or not 0 <= self.marker_id < n:
+            raise DemoError("anchor", f"marker id {self.marker_id!r} is not an integer in [0, {n}) "
+                                      f"of {self.dictionary}")
+        if isinstance(self.side_m, bool) or not isinstance(self.side_m, (int, float)) \
+                or not (math.isfinite(self.side_m) and self.side_m > 0):
+            raise DemoError("anchor", f"marker side must be a number > 0 [m], got {self.side_m!r}")
+
+    def corners_anchor(self) -> np.ndarray:
+        """Marker corners in the marker frame [m], shape (4, 3), in cv2.aruco order (top-left first, clockwise)."""
+        h = self.side_m / 2.0
+        return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+    def as_dict(self) -> dict:
+        return {"dictionary": self.dictionary, "id": int(self.marker_id), "side_m": float(self.side_m),
+                "frame": "origin at the marker centre, x right, y up (seen facing it), z out of the wall",
+                "corner_order": list(ANCHOR_CORNER_ORDER)}
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """A validated demonstration folder.
+
+    Attributes:
+        root: the folder.
+        scan: its frames as a scan (colour, depth, SLAM pose T_world_cam, time) and intrinsics.
+        fps: frame rate of the camera stream [Hz]; frame k of the stream is at t = k / fps.
+        stream_index: index of each stored frame in the camera stream, shape (N,), increasing;
+            gaps are dropped frames.
+        grasped: per stored frame, True while the gripper holds the element, shape (N,);
+            the first grasped frame is the first contact (p_1).
+        registration: "anchor" (the SLAM world frame is the demo's own; the first frames
+            look at ``anchor``) or "shared" (the SLAM world frame is the scan's).
+        anchor: the fixed wall marker; None only with registration "shared" in a room without one.
+        sphere_layout: the gripper's tracking-sphere marker layout (sphere frame).
+        T_sphere_tip: the gripper calibration, tip frame to sphere frame, shape (4, 4).
+        recording: free-form recording conditions (view, noise); informational.
+    """
+
+    root: Path
+    scan: Scan
+    fps: float
+    stream_index: np.ndarray
+    grasped: np.ndarray
+    registration: str
+    anchor: AnchorMarker | None
+    sphere_layout: MarkerLayout
+    T_sphere_tip: np.ndarray
+    recording: dict = field(default_factory=dict)
+
+    @property
+    def frames(self) -> tuple[ScanFrame, ...]:
+        return self.scan.frames
+
+    @property
+    def intrinsics(self) -> PinholeIntrinsics:
+        return self.scan.intrinsics
+
+    @property
+    def t(self) -> np.ndarray:
+        """Timestamps [s], shape (N,)."""
+        return np.array([f.t for f in self.scan.frames])
+
+    @property
+    def T_world_cam(self) -> np.ndarray:
+        """SLAM camera poses, shape (N, 4, 4), OpenCV camera frame."""
+        return np.array([f.T_world_cam for f in self.scan.frames])
+
+    @property
+    def first_contact(self) -> int:
+        """Position (in ``frames``) of the first grasped frame."""
+        return int(np.argmax(self.grasped))
+
+    def __len__(self) -> int:
+        return len(self.scan.frames)
+
+
+def _rigid(value, path, what: str) -> np.ndarray:
+    try:
+        T = np.array(value, dtype=float).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise DemoError(path, f"{what} must be 16 numbers (a row-major 4x4 matrix)") from None
+    R = T[:3, :3]
+    if not (np.all(np.isfinite(T)) and np.allclose(R @ R.T, np.eye(3), atol=RIGID_TOL)
+            and np.linalg.det(R) > 0 and np.allclose(T[3], [0, 0, 0, 1])):
+        raise DemoError(path, f"{what} is not a rigid transform")
+    return T
+
+
+def load_demo(root: str | os.PathLike) -> Demonstration:
+    """Read and validate a demonstration folder (images are checked by header, decoded on demand)."""
+    root = Path(root)
+    meta_path = root / DEMO_JSON
+    if not root.is_dir():
+        raise DemoError(root, "demonstration folder not found")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise DemoError(meta_path, "missing: not a demonstration folder") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DemoError(meta_path, f"cannot read JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != DEMO_FORMAT_NAME:
+        raise DemoError(meta_path, f"not a demonstration (expected format {DEMO_FORMAT_NAME!r})")
+    if meta.get("version") != DEMO_FORMAT_VERSION:
+        raise DemoError(meta_path, f"version {meta.get('version')!r} is not supported (expected {DEMO_FORMAT_VERSION})")
+    try:
+        scan = load_scan(root)
+    except ScanError as exc:
+        raise DemoError(exc.path, str(exc).removeprefix(exc.path + ": ")) from None
+    fps = meta.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= MAX_FPS:
+        raise DemoError(meta_path, f"fps must be a number in (0, {MAX_FPS:g}] [Hz], got {fps!r}")
+    registration = meta.get("registration")
+    if registration not in REGISTRATIONS:
+        raise DemoError(meta_path, f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
+    entries = meta.get("frames")
+    if not isinstance(entries, list) or len(entries) != len(scan.frames):
+        raise DemoError(meta_path, f"frames must be a list with one entry per scan.json frame ({len(scan.frames)})")
+    index, grasped = [], []
+    for i, (entry, frame) in enumerate(zip(entries, scan.frames)):
+        k, g = (entry.get("index"), entry.get("grasped")) if isinstance(entry, dict) else (None, None)
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or not isinstance(g, bool):
+            raise DemoError(meta_path, f"frame {i} needs an integer index >= 0 and a boolean grasped")
+        if index and k <= index[-1]:
+            raise DemoError(meta_path, f"frame {i}: stream indices must increase, got {k} after {index[-1]}")
+        if abs(frame.t - k / fps) > TIME_TOL_S:
+            raise DemoError(meta_path, f"frame {i}: scan.json time {frame.t} s is not index / fps = {k / fps} s")
+        index.append(k)
+        grasped.append(g)
+    if not any(grasped):
+        raise DemoError(meta_path, "no frame is grasped: a demonstration needs at least one contact frame")
+    anchor = meta.get("anchor")
+    marker = None
+    if anchor is None and registration == "anchor":
+        raise DemoError(meta_path, "registration 'anchor' needs an anchor marker {dictionary, id, side_m}")
+    if anchor is not None:
+        if not isinstance(anchor, dict):
+            raise DemoError(meta_path, "anchor must be an object {dictionary, id, side_m} or null")
+        try:
+            marker = AnchorMarker(anchor.get("dictionary"), anchor.get("id"), anchor.get("side_m"))
+        except DemoError as exc:
+            raise DemoError(meta_path, str(exc)) from None
+    gripper = meta.get("gripper")
+    if not isinstance(gripper, dict) or "T_sphere_tip" not in gripper:
+        raise DemoError(meta_path, "gripper must be an object with T_sphere_tip")
+    T_sphere_tip = _rigid(gripper["T_sphere_tip"], meta_path, "gripper.T_sphere_tip")
+    try:
+        layout = load_layout(root / LAYOUT_JSON)
+    except MarkerLayoutError as exc:
+        raise DemoError(exc.path, exc.problem) from None
+    if marker is not None and layout.dictionary == marker.dictionary and marker.marker_id in layout:
+        raise DemoError(meta_path, f"anchor marker id {marker.marker_id} is also on the tracking sphere")
+    return Demonstration(root, scan, float(fps), np.array(index, dtype=int), np.array(grasped, dtype=bool),
+                         registration, marker, layout, T_sphere_tip, meta.get("recording") or {})
+
+
+class DemoWriter:
+    """Write a demonstration folder all-or-nothing (a hidden temporary folder beside ``root`` replaces
+    ``root`` only when ``close()`` succeeds). Use as a context manager; on an exception nothing is left.
+    Refuses to replace a folder that is not a demonstration.
+    """
+
+    def __init__(self, root: str | os.PathLike, intrinsics: PinholeIntrinsics, *, fps: float, registration: str,
+                 anchor: AnchorMarker | None, sphere_layout: MarkerLayout, T_sphere_tip: np.ndarray,
+                 recording: dict | None = None, source: dict | None = None):
+        self.root = Path(root)
+        if not self.root.parent.is_dir():
+            raise DemoError(self.root.parent, "output folder's parent does not exist")
+        if self.root.exists() and not (self.root / DEMO_JSON).is_file():
+            raise DemoError(self.root, "exists and is not a demonstration folder; refusing to overwrite it")
+        if registration not in REGISTRATIONS:
+            raise DemoError(self.root, f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
+        if anchor is None and registration == "anchor":
+            raise DemoError(self.root, "registration 'anchor' needs an anchor marker")
+        if not 0 < fps <= MAX_FPS:
+            raise DemoError(self.root, f"fps must be in (0, {MAX_FPS:g}] Hz, got {fps}")
+        self.fps = float(fps)
+        self._meta = {"format": DEMO_FORMAT_NAME, "version": DEMO_FORMAT_VERSION, "fps": self.fps,
+                      "registration": registration,
+                      "anchor": None if anchor is None else anchor.as_dict(),
+                      "gripper": {"T_sphere_tip": np.asarray(T_sphere_tip, float).reshape(-1).tolist(),
+                                  "sphere_layout": LAYOUT_JSON},
+                      "recording": dict(recording or {}), "frames": []}
+        self._layout = sphere_layout
+        self._stage = Path(tempfile.mkdtemp(prefix=f".{self.root.name}.", suffix=".tmp", dir=self.root.parent))
+        try:
+            self._scan = ScanWriter(self._stage / "demo", intrinsics, source=source)
+        except BaseException:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            raise
+
+    def add(self, color_rgb: np.ndarray, depth_m: np.ndarray, T_world_cam: np.ndarray, index: int,
+            grasped: bool) -> None:
+        """Add stream frame `index` (t = index / fps): RGB (H, W, 3) uint8, depth [m] (H, W) NaN = none, pose 4x4."""
+        frames = self._meta["frames"]
+        if frames and index <= frames[-1]["index"]:
+            raise DemoError(self.root, f"stream indices must increase, got {index} after {frames[-1]['index']}")
+        self._scan.add(color_rgb, depth_m, T_world_cam, index / self.fps)
+        frames.append({"index": int(index), "grasped": bool(grasped)})
+
+    def close(self) -> Path:
+        """Write the metadata and move the finished folder into place."""
+        try:
+            staged = self._scan.close()
+            save_layout(self._layout, staged / LAYOUT_JSON)
+            (staged / DEMO_JSON).write_text(json.dumps(self._meta, indent=1) + "\n")
+            if self.root.exists():
+                old = self.root.with_name(f".{self.root.name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(self.root, old)
+                os.replace(staged, self.root)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(staged, self.root)
+        finally:
+            shutil.rmtree(self._stage, ignore_errors=True)
+        return self.root
+
+    def abort(self) -> None:
+        self._scan.abort()
+        shutil.rmtree(self._stage, ignore_errors=True)
+
+    def __enter__(self) -> "DemoWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+__all__ = ["ANCHOR_CORNER_ORDER", "AnchorMarker", "DEMO_FORMAT_VERSION", "DemoError", "DemoWriter",
+           "Demonstration", "REGISTRATIONS", "SCAN_JSON", "load_demo"]

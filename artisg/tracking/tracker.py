@@ -1,0 +1,152 @@
+"""Demonstration tracking: the gripper tip's world trajectory from a demo folder (paper IV-B, eqs. 1-3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from artisg.errors import ArtisgError, InputError
+from artisg.memory.articulation import Trajectory
+from artisg.progress import progress as progress_bar
+from artisg.tracking.pose_filter import (
+    STATUS_MEASURED,
+    STATUS_PREDICTED,
+    STATUS_REJECTED,
+    PoseFilterParams,
+    continuous_quaternions,
+    filter_poses,
+)
+from artisg.tracking.sphere_pose import SpherePoseEstimator
+from robots.tracking_sphere import REFINEMENTS, MarkerLayout
+
+# Position std [m] of a measurement that earns quality 1; a std s gives min(1, ref / s).
+QUALITY_REF_STD_M = 0.001
+
+
+class TrackingError(ArtisgError):
+    """A demonstration cannot be tracked (e.g. the sphere is never seen)."""
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """How track_demo works.
+
+    Attributes:
+        refinement: ArUco corner refinement, one of robots.tracking_sphere.REFINEMENTS.
+        smooth: run the RTS smoother after the forward filter (offline); False = causal.
+        min_markers: fewest markers a frame needs to give a measurement.
+        filter: the Kalman filter's noise model and gate.
+    """
+
+    refinement: str = "apriltag"
+    smooth: bool = True
+    min_markers: int = 1
+    filter: PoseFilterParams = field(default_factory=PoseFilterParams)
+
+    def __post_init__(self):
+        if self.refinement not in REFINEMENTS:
+            raise InputError(f"unknown corner refinement {self.refinement!r}; choose one of {', '.join(REFINEMENTS)}")
+        if int(self.min_markers) < 1:
+            raise InputError(f"min_markers must be >= 1, got {self.min_markers!r}")
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """The tracked tip of one demonstration; arrays have one row per stored frame (N).
+
+    Attributes:
+        trajectory: T_world_tip over all frames (the demo's world = SLAM frame), quality 0
+            where not measured.
+        status: "measured" | "rejected" | "predicted", shape (N,).
+        reprojection_rms_px: PnP reprojection RMS [px], NaN without a pose, shape (N,).
+        n_markers: sphere markers used, shape (N,).
+        raw_poses: unfiltered T_world_tip rows [x y z qx qy qz qw], NaN without a pose, shape (N, 7).
+        mahalanobis2: squared Mahalanobis distance to the prediction, NaN without a pose, shape (N,).
+        grasped: the demo's grasp flags, shape (N,).
+    """
+
+    trajectory: Trajectory
+    status: np.ndarray
+    reprojection_rms_px: np.ndarray
+    n_markers: np.ndarray
+    raw_poses: np.ndarray
+    mahalanobis2: np.ndarray
+    grasped: np.ndarray
+
+    def count(self, status: str) -> int:
+        return int(np.sum(self.status == status))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.trajectory.t[-1] - self.trajectory.t[0])
+
+    def grasped_trajectory(self) -> Trajectory:
+        """The trajectory restricted to the grasped frames (the element's motion)."""
+        g = self.grasped
+        if g.sum() < 2:
+            raise TrackingError(f"{int(g.sum())} grasped frame(s): a grasped trajectory needs at least 2")
+        tr = self.trajectory
+        return Trajectory(tr.t[g], tr.poses[g], tr.quality[g])
+
+
+def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOptions | None = None,
+               progress: bool = False) -> TrackResult:
+    """Track the UMI tip through a demonstration.
+
+    Args:
+        demo: an artisg.demo.Demonstration (frames with colour images, t, T_world_cam,
+            intrinsics, sphere_layout, T_sphere_tip, grasped).
+        layout: marker layout to use instead of the demo's own (e.g. a calibrated print).
+        options: TrackOptions.
+        progress: draw a progress bar on stderr.
+
+    Per frame: detect the layout's markers, PnP on all corners (SQPNP + LM) -> T_cam_sphere
+    with a covariance from the reprojection error and the corner geometry; T_world_sphere =
+    T_world_cam T_cam_sphere; then the adaptive Kalman filter (and smoother) on SE(3);
+    finally T_world_tip = T_world_sphere T_sphere_tip.
+
+    Raises:
+        TrackingError: fewer than 2 frames, or no frame shows enough sphere markers.
+    """
+    opts = options or TrackOptions()
+    n = len(demo.frames)
+    if n < 2:
+        raise TrackingError(f"{getattr(demo, 'root', 'demo')}: {n} frame(s); tracking needs at least 2")
+    estimator = SpherePoseEstimator(layout or demo.sphere_layout, demo.intrinsics, refinement=opts.refinement)
+    T_world_cam = demo.T_world_cam
+    t = demo.t
+    T_meas = np.full((n, 4, 4), np.nan)
+    cov = np.full((n, 6, 6), np.nan)
+    rms = np.full(n, np.nan)
+    n_markers = np.zeros(n, dtype=int)
+    frames = progress_bar(demo.frames, total=n, label="track", enabled=progress)
+    for k, frame in enumerate(frames):
+        meas, corr = estimator.estimate(frame.color())
+        if meas is None or meas.n_markers < opts.min_markers:
+            continue
+        T_meas[k], cov[k] = meas.in_world(T_world_cam[k])
+        rms[k] = meas.rms_px
+        n_markers[k] = meas.n_markers
+    if not np.isfinite(rms).any():
+        raise TrackingError(f"{getattr(demo, 'root', 'demo')}: no frame shows {opts.min_markers}+ sphere markers")
+    track = filter_poses(t, T_meas, cov, params=opts.filter, smooth=opts.smooth)
+    T_sphere_tip = np.asarray(demo.T_sphere_tip, dtype=float)
+    T_world_tip = track.T_world @ T_sphere_tip
+    poses = np.concatenate([T_world_tip[:, :3, 3], continuous_quaternions(
+        Rotation.from_matrix(T_world_tip[:, :3, :3]).as_quat())], axis=1)
+    measured = track.status == STATUS_MEASURED
+    quality = np.zeros(n)
+    pos_std = np.sqrt(np.trace(cov[measured, :3, :3], axis1=1, axis2=2) / 3.0)
+    quality[measured] = np.minimum(1.0, QUALITY_REF_STD_M / np.maximum(pos_std, 1e-12))
+    raw = np.full((n, 7), np.nan)
+    has = np.isfinite(rms)
+    raw_tip = T_meas[has] @ T_sphere_tip
+    raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
+    return TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
+                       np.asarray(demo.grasped, dtype=bool))
+
+
+__all__ = ["QUALITY_REF_STD_M", "STATUS_MEASURED", "STATUS_PREDICTED", "STATUS_REJECTED", "TrackOptions",
+           "TrackResult", "TrackingError", "track_demo"]
