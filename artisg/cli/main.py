@@ -27,7 +27,7 @@ def print_json(document: dict) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from artisg.cli import demo_cmd, estimate_cmd, graph_cmd, query_cmd, scan_cmd, scene_cmd, track_cmd
+    from artisg.cli import build_cmd, demo_cmd, estimate_cmd, eval_cmd, graph_cmd, query_cmd, scan_cmd, scene_cmd, track_cmd
 
     parser = _Parser(prog="artisg", description=__doc__.split(":")[0] + ": functional scene graphs and a Franka executor.")
     parser.add_argument("--version", action="version", version=_version())
@@ -35,11 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
     verbs.required = True
     scene_cmd.add_parser(verbs)
     scan_cmd.add_parser(verbs)
+    build_cmd.add_parser(verbs)
     graph_cmd.add_parser(verbs)
     query_cmd.add_parser(verbs)
     demo_cmd.add_parser(verbs)
     track_cmd.add_parser(verbs)
     estimate_cmd.add_parser(verbs)
+    eval_cmd.add_parser(verbs)
     return parser
 
 
