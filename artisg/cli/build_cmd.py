@@ -27,6 +27,8 @@ def add_parser(verbs) -> None:
     build.add_argument("--selection", choices=SELECTIONS, default="topk",
                        help="'topk' (contribution score) or 'random' (the ablation) (default topk)")
     build.add_argument("--seed", type=int, default=0, help="seed of the random frame selection (default 0)")
+    build.add_argument("--encoder", default="minilm",
+                       help="text encoder for the open-vocabulary node features: minilm (default), hashing, or none")
     build.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
     build.set_defaults(run=_build)
 
@@ -51,12 +53,17 @@ def _build(args) -> int:
     from artisg.memory import save_graph
     from artisg.scan import load_scan
 
+    from artisg.features import embed_graph, get_encoder
+
+    encoder = None if args.encoder == "none" else get_encoder(args.encoder)  # fail on a bad name before the work
     scan = load_scan(args.scan)
     name = args.segmenter or ("labels" if scan.has_instances else "geometric")
     segmenter = LabelReadingSegmenter() if name == "labels" else GeometricSegmenter()
     graph = build_graph(scan, segmenter=segmenter, k=args.k, selection=args.selection,
                         rng=np.random.default_rng(args.seed), progress=not args.json)
     graph.meta["builder"]["seed"] = args.seed
+    if encoder is not None:
+        embed_graph(graph, encoder)
     save_graph(graph, args.out)
     timing = graph.meta["timing_s"]
     if args.json:

@@ -9,6 +9,9 @@ import numpy as np
 from artisg.errors import GraphError
 from artisg.memory.nodes import ElementNode, ObjectNode
 
+# Metadata values longer than this (and nested ones) are left out of the summary; --json has them all.
+SUMMARY_META_MAX_CHARS = 80
+
 
 @dataclass
 class SceneGraph:
@@ -101,7 +104,9 @@ class SceneGraph:
             f"({n_art} articulated, {n_int} discovered by interaction), feature dim {self.feature_dim}"
         ]
         for key in sorted(self.meta):
-            lines.append(f"  {key}: {self.meta[key]}")
+            value = self.meta[key]
+            if isinstance(value, (str, int, float, bool)) and len(str(value)) <= SUMMARY_META_MAX_CHARS:
+                lines.append(f"  {key}: {value}")
         for obj in self.objects.values():
             kids = self.children(obj.id)
             lines.append(f"- {obj.id} [{obj.label}] {len(obj.points)} points, {len(kids)} elements")
