@@ -46,6 +46,14 @@ class PinholeIntrinsics:
         """The 3x3 camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
+    def backproject(self, depth_m: np.ndarray) -> np.ndarray:
+        """Camera-frame points (H, W, 3) [m], float32, of a planar depth image (H, W) [m] (NaN stays NaN)."""
+        h, w = depth_m.shape
+        u = (np.arange(w, dtype=np.float32) - self.cx) / self.fx
+        v = (np.arange(h, dtype=np.float32) - self.cy) / self.fy
+        z = depth_m.astype(np.float32)
+        return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
+
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) of points (N, 3) [m] given in the OpenCV camera frame (z > 0)."""
         P = np.asarray(points_cam, dtype=float).reshape(-1, 3)

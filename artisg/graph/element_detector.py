@@ -170,14 +170,6 @@ class Region:
     relief: str
 
 
-def backproject_crop(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> np.ndarray:
-    """Camera-frame points (H, W, 3) [m] of a planar depth crop (NaN stays NaN)."""
-    h, w = depth_m.shape
-    u = (np.arange(w, dtype=np.float32) - intrinsics.cx) / intrinsics.fx
-    v = (np.arange(h, dtype=np.float32) - intrinsics.cy) / intrinsics.fy
-    z = depth_m.astype(np.float32)
-    return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
-
 
 @dataclass(frozen=True)
 class DepthRegionDetector(ElementDetector):
@@ -247,7 +239,7 @@ class DepthRegionDetector(ElementDetector):
         valid = np.isfinite(depth) & (depth > 0)
         if valid.sum() < 50:
             return []
-        points = backproject_crop(np.where(valid, depth, np.nan), intrinsics)
+        points = intrinsics.backproject(np.where(valid, depth, np.nan))
         z_ref = float(np.median(depth[valid]))
         px_per_m = intrinsics.fx / z_ref
         sigma = (p.noise_sigma_base_m + p.noise_sigma_quad_m_per_m2 * (np.nan_to_num(depth, nan=z_ref)

@@ -126,14 +126,6 @@ def depth_sigma_m(noise: SensorNoise, z_m: np.ndarray, incidence_rad: np.ndarray
     return sigma.astype(np.float32, copy=False)
 
 
-def backproject(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> np.ndarray:
-    """Camera-frame points (H, W, 3) [m] of a planar depth image (H, W) [m] (NaN stays NaN)."""
-    h, w = depth_m.shape
-    u = (np.arange(w, dtype=np.float32) - intrinsics.cx) / intrinsics.fx
-    v = (np.arange(h, dtype=np.float32) - intrinsics.cy) / intrinsics.fy
-    z = depth_m.astype(np.float32)
-    return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
-
 
 def incidence_angle_rad(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> np.ndarray:
     """Angle [rad] between the surface normal and the viewing ray per pixel, (H, W) float32, from the depth itself.
