@@ -206,3 +206,12 @@ def test_summary_lists_objects_elements_and_articulations(graph):
     assert "cabinet_0/handle_0 [handle]" in text
     assert "revolute: axis point" in text
     assert "discovered by interaction" in text
+
+
+def test_saved_files_get_ordinary_permissions(graph, tmp_path):
+    mask = os.umask(0o022)
+    try:
+        path = save_graph(graph, tmp_path / "g.npz")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -111,3 +111,15 @@ def test_writer_refuses_to_overwrite_other_folders(tmp_path):
     (tmp_path / "precious" / "thesis.tex").write_text("x")
     with pytest.raises(ScanError, match="refusing to overwrite"):
         ScanWriter(tmp_path / "precious", K)
+
+
+def test_scan_folder_gets_ordinary_permissions(tmp_path):
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        root = _write(tmp_path / "s", n=1)
+    finally:
+        os.umask(mask)
+    assert root.stat().st_mode & 0o777 == 0o755
+    assert (root / "scan.json").stat().st_mode & 0o777 == 0o644

@@ -21,12 +21,12 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from artisg.atomic import staging_dir
 from artisg.errors import ArtisgError, RobotModelError
 from artisg.scan.folder import SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, load_scan
 from robots.camera import PinholeIntrinsics
@@ -259,7 +259,7 @@ class DemoWriter:
                                   "sphere_layout": LAYOUT_JSON},
                       "recording": dict(recording or {}), "frames": []}
         self._layout = sphere_layout
-        self._stage = Path(tempfile.mkdtemp(prefix=f".{self.root.name}.", suffix=".tmp", dir=self.root.parent))
+        self._stage = staging_dir(self.root)
         try:
             self._scan = ScanWriter(self._stage / "demo", intrinsics, source=source)
         except BaseException:

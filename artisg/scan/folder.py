@@ -20,13 +20,13 @@ import math
 import os
 import shutil
 import struct
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from artisg.atomic import staging_dir
 from artisg.errors import ArtisgError
 from robots.camera import PinholeIntrinsics
 
@@ -236,7 +236,7 @@ class ScanWriter:
         self.with_instances = with_instances
         self.source = dict(source or {})
         self.instance_labels: dict[int, str] = {}
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.root.name}.", suffix=".tmp", dir=self.root.parent))
+        self._tmp = staging_dir(self.root)
         for sub in ("color", "depth") + (("instances",) if with_instances else ()):
             (self._tmp / sub).mkdir()
         self._frames: list[dict] = []
