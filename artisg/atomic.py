@@ -50,3 +50,26 @@ def staging_dir(final: str | os.PathLike) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
     os.chmod(tmp, 0o777 & ~_current_umask())
     return tmp
+
+
+class StagedWriter:
+    """Context-manager protocol for writers that stage output and publish it all at once.
+
+    Subclasses define ``close()`` (publish, return the path) and ``abort()`` (discard the
+    staged output). Leaving the ``with`` block normally publishes; an exception aborts.
+    """
+
+    def close(self) -> Path:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def abort(self) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

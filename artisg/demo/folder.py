@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from artisg.atomic import staging_dir
+from artisg.atomic import StagedWriter, staging_dir
 from artisg.errors import ArtisgError, RobotModelError
 from artisg.scan.folder import SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, load_scan
 from robots.camera import PinholeIntrinsics
@@ -231,7 +231,7 @@ def load_demo(root: str | os.PathLike) -> Demonstration:
                          registration, marker, layout, T_sphere_tip, meta.get("recording") or {})
 
 
-class DemoWriter:
+class DemoWriter(StagedWriter):
     """Write a demonstration folder all-or-nothing (a hidden temporary folder beside ``root`` replaces
     ``root`` only when ``close()`` succeeds). Use as a context manager; on an exception nothing is left.
     Refuses to replace a folder that is not a demonstration.
@@ -297,14 +297,6 @@ class DemoWriter:
         self._scan.abort()
         shutil.rmtree(self._stage, ignore_errors=True)
 
-    def __enter__(self) -> "DemoWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 __all__ = ["ANCHOR_CORNER_ORDER", "AnchorMarker", "DEMO_FORMAT_VERSION", "DemoError", "DemoWriter",

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from artisg.atomic import staging_dir
+from artisg.atomic import StagedWriter, staging_dir
 from artisg.errors import ArtisgError
 from robots.camera import PinholeIntrinsics
 
@@ -219,7 +219,7 @@ def load_scan(root: str | os.PathLike) -> Scan:
     return Scan(root, intrinsics, tuple(frames), labels, meta.get("source") or {})
 
 
-class ScanWriter:
+class ScanWriter(StagedWriter):
     """Write a scan folder all-or-nothing: frames go to a hidden temporary folder beside
     ``root``, which replaces ``root`` only when ``close()`` succeeds. Use as a context manager;
     on an exception nothing is left at ``root``.
@@ -285,12 +285,3 @@ class ScanWriter:
 
     def abort(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
-
-    def __enter__(self) -> "ScanWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
