@@ -298,6 +298,5 @@ class DemoWriter(StagedWriter):
         shutil.rmtree(self._stage, ignore_errors=True)
 
 
-
 __all__ = ["ANCHOR_CORNER_ORDER", "AnchorMarker", "DEMO_FORMAT_VERSION", "DemoError", "DemoWriter",
            "Demonstration", "REGISTRATIONS", "SCAN_JSON", "load_demo"]
