@@ -35,6 +35,7 @@ from artisg.sim.scanner import (DEFAULT_HEIGHT, DEFAULT_WIDTH, EYE_HEIGHT_M, EYE
 from artisg.sim.sensor_noise import SensorNoise, apply_color_noise, apply_depth_noise, slam_poses
 from artisg.sim.sim_scene import SimScene
 from artisg.transforms import invert_transform, make_transform, quat_wxyz_from_xyzw
+from artisg.validation import check_number
 from robots.tracking_sphere import DEFAULT_DESIGN, generate_layout
 from robots.umi import FINGER_SPAN_Z, MAX_OPENING, SPHERE_CENTRE_TIP, T_SPHERE_TIP, UmiNames, attach_umi
 
@@ -157,9 +158,7 @@ class DemoFaults:
 
     def __post_init__(self):
         for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InputError(f"DemoFaults.{f.name} must be a finite number >= 0, got {v!r}")
+            check_number("DemoFaults", f.name, getattr(self, f.name))
         if self.drop_fraction >= 0.5:
             raise InputError(f"DemoFaults.drop_fraction must be below 0.5, got {self.drop_fraction}")
         if self.pose_jump_m > 1.0:

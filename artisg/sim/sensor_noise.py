@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from artisg.errors import InputError
+from artisg.validation import check_number
 from robots.camera import PinholeIntrinsics
 
 NOISE_PRESETS = ("default", "none")
@@ -72,9 +73,7 @@ class SensorNoise:
 
     def __post_init__(self):
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
-                raise InputError(f"SensorNoise.{f.name} must be a number >= 0, got {value!r}")
+            check_number("SensorNoise", f.name, getattr(self, f.name), finite=False)
         if not isinstance(self.edge_band_px, int):
             raise InputError(f"SensorNoise.edge_band_px must be an integer [px], got {self.edge_band_px!r}")
         if not self.grazing_max_deg <= 90.0:

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from artisg.errors import InputError
+from artisg.validation import check_number
 
 # chi-square(6) quantile 1 - 1e-4: a correct measurement is rejected once in 10^4 frames.
 GATE_CHI2_6DOF = 27.86
@@ -61,13 +62,9 @@ class PoseFilterParams:
     def __post_init__(self):
         for name in ("accel_psd", "angular_accel_psd", "velocity_tau_s", "gate_chi2",
                      "init_velocity_std", "init_angular_velocity_std"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise InputError(f"PoseFilterParams.{name} must be a finite number > 0, got {v!r}")
+            check_number("PoseFilterParams", name, float(getattr(self, name)), positive=True)
         for name in ("position_floor_m", "rotation_floor_rad"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"PoseFilterParams.{name} must be a finite number >= 0, got {v!r}")
+            check_number("PoseFilterParams", name, float(getattr(self, name)))
         if int(self.max_consecutive_rejects) < 1:
             raise InputError(f"max_consecutive_rejects must be >= 1, got {self.max_consecutive_rejects!r}")
 
