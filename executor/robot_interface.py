@@ -1,0 +1,72 @@
+"""The robot behind the executor: connect, read state, send one command per control period.
+
+The executor talks to a robot only through `RobotInterface`. The MuJoCo simulation
+(``artisg.sim.franka_world``) is one implementation; a real Franka client is another.
+Frames: joint space of the 7 arm joints in robots.panda.ARM_JOINT_NAMES order; forces in
+the world frame [N].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What the robot reports each control period (proprioception only: no world state).
+
+    Attributes:
+        t_s: robot clock [s].
+        q: measured joint positions [rad], shape (7,).
+        qd: measured joint velocities [rad/s], shape (7,).
+        tau_ext_nm: estimated external joint torques [Nm], shape (7,).
+        f_ext_n: estimated external force at the hand in the world frame [N], shape (3,).
+        gripper_width_m: measured finger opening [m].
+    """
+
+    t_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    tau_ext_nm: np.ndarray
+    f_ext_n: np.ndarray
+    gripper_width_m: float
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """One control period's command: a joint torque (gravity compensation is the robot's, as on a Franka)
+    and a gripper width target.
+
+    Attributes:
+        tau_nm: commanded joint torques excluding gravity [Nm], shape (7,).
+        gripper_width_m: target finger opening [m].
+    """
+
+    tau_nm: np.ndarray
+    gripper_width_m: float
+
+
+@runtime_checkable
+class RobotInterface(Protocol):
+    """A torque-controlled 7-DoF arm with a parallel gripper, stepped one control period per command."""
+
+    control_period_s: float
+
+    def connect(self) -> RobotState:
+        """Open the connection; returns the first state. The robot does not move."""
+        ...
+
+    def read_state(self) -> RobotState:
+        """The latest state."""
+        ...
+
+    def send_command(self, command: JointCommand) -> RobotState:
+        """Apply `command` for one control period; returns the state at its end."""
+        ...
+
+    def stop(self) -> None:
+        """Stop moving and hold (brakes or a zero-velocity hold); idempotent."""
+        ...
