@@ -1,0 +1,249 @@
+"""FrankaSimWorld: a Panda in a SimScene, simulated in MuJoCo behind the executor's RobotInterface.
+
+The robot side behaves like a torque-controlled Franka: the command is the joint torque
+*excluding gravity* (the robot compensates its own gravity, hand and fingers included, not
+a grasped payload), clipped at the Franka torque limits; one command advances physics by
+one control period (SIM_TIMESTEP, 1 ms). The state reports proprioception only.
+
+External force estimate (RobotState.tau_ext_nm, f_ext_n): taken from the simulated
+constraint forces, i.e. an ideal, noise-free version of the Franka's model-based estimate:
+
+- tau_ext_nm: ``qfrc_constraint`` on the arm joints, the generalized force of every
+  contact and joint-limit constraint acting on the arm (what tau_J - tau_model estimates
+  on the real arm, without model error or noise).
+- f_ext_n: the net force [N] in the world frame that everything outside the robot exerts
+  on the hand and the fingers (MuJoCo's cfrc_ext, i.e. the sum of their contact forces;
+  the grasp squeeze cancels out).
+
+The gripper follows the commanded width at up to GRIPPER_SPEED_MAX, like the Franka Hand.
+
+Ground truth for evaluators and tests only (the executor never calls these):
+``joint_position``, ``tcp_pose_world``, ``robot_contacts``, ``model`` / ``data``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from artisg.errors import InputError
+from artisg.sim.records import closed_data, subtree_bodies
+from artisg.sim.sim_scene import SimScene
+from executor.robot_interface import JointCommand, RobotState
+from robots.limits import FRANKA_LIMITS
+from robots.panda import (
+    ARM_JOINT_NAMES,
+    BASE_BODY_NAME,
+    FINGER_BODY_NAMES,
+    GRIPPER_OPEN,
+    HAND_BODY_NAME,
+    Q_HOME,
+    SIM_TIMESTEP,
+    PandaIndices,
+    attach_panda,
+    site_pose,
+)
+
+ROBOT_PREFIX = "panda/"
+GRIPPER_WIDTH_MAX = 2.0 * GRIPPER_OPEN  # [m] finger gap when fully open
+# The Franka Hand moves its fingers at up to ~50 mm/s each: the commanded width is a target that the
+# simulated gripper approaches at this rate (a faster squeeze slams a misaligned handle into the hand).
+GRIPPER_SPEED_MAX = 0.1  # [m/s] of finger gap
+# Links that stand on (or just above) the floor: their contacts with the room shell are
+# meaningless for a base bolted to the floor and are excluded.
+FLOOR_LINKS = ("panda_link0", "panda_link1")
+# stop(): brake with a strong joint damper until the arm is at rest.
+BRAKE_DAMPING = 60.0  # [Nm s/rad] joint damping while braking
+BRAKE_REST_SPEED = 1e-3  # [rad/s] max joint speed that counts as stopped
+BRAKE_MAX_S = 0.5  # [s] braking gives up after this long
+
+
+class RobotStateError(InputError):
+    """The simulated robot was used out of order (command before connect, after stop)."""
+
+
+class FrankaSimWorld:
+    """A Panda at T_world_base in a copy of `scene`, stepped at 1 kHz; implements RobotInterface.
+
+    Args:
+        scene: the scene; its spec is copied, the scene itself is left unchanged.
+        T_world_base: 4x4 pose of panda_link0 in the world [m].
+        q_start: initial arm configuration [rad], shape (7,); default robots.panda.Q_HOME.
+        gripper_width_m: initial finger opening [m], in [0, 0.08].
+        timestep_s: physics step = control period [s]; the finger contacts want <= 2.5 ms.
+
+    Attributes:
+        control_period_s: one send_command advances this much [s].
+        model, data: the compiled MuJoCo model and its data (privileged, for recording).
+        indices: PandaIndices of the robot (names prefixed ROBOT_PREFIX).
+        T_world_base: the base pose, 4x4.
+    """
+
+    def __init__(self, scene: SimScene, T_world_base: np.ndarray, q_start: np.ndarray | None = None,
+                 gripper_width_m: float = GRIPPER_WIDTH_MAX, timestep_s: float = SIM_TIMESTEP):
+        q_start = np.array(Q_HOME if q_start is None else q_start, dtype=float)
+        if q_start.shape != (len(ARM_JOINT_NAMES),) or not np.all(np.isfinite(q_start)):
+            raise InputError(f"q_start must be 7 finite joint positions [rad], got {q_start!r}")
+        if not FRANKA_LIMITS.within_position_limits(q_start):
+            raise InputError(f"q_start {np.round(q_start, 4).tolist()} is outside the Franka joint limits "
+                             f"[{FRANKA_LIMITS.q_min.tolist()}, {FRANKA_LIMITS.q_max.tolist()}]")
+        if not 0.0 <= gripper_width_m <= GRIPPER_WIDTH_MAX:
+            raise InputError(f"gripper width must be in [0, {GRIPPER_WIDTH_MAX}] m, got {gripper_width_m!r}")
+        if not (np.isfinite(timestep_s) and 0 < timestep_s <= 0.0025):
+            raise InputError(f"timestep must be in (0, 0.0025] s for stable finger contacts, got {timestep_s!r}")
+        self.scene = scene
+        self.T_world_base = np.array(T_world_base, dtype=float)
+        self.control_period_s = float(timestep_s)
+
+        spec = scene.spec.copy()
+        attach_panda(spec, self.T_world_base, prefix=ROBOT_PREFIX)
+        spec.option.timestep = self.control_period_s
+        _robot_gravity_compensation(spec)
+        for link in FLOOR_LINKS:  # the world body holds the floor, walls and counters
+            spec.add_exclude(bodyname1="world", bodyname2=ROBOT_PREFIX + link)
+        self.model = spec.compile()
+        self.indices = PandaIndices.from_model(self.model, ROBOT_PREFIX)
+        m = self.model
+        base = m.body(ROBOT_PREFIX + BASE_BODY_NAME).id
+        robot_bodies = np.array(subtree_bodies(m, base))
+        self._robot_geom = np.isin(m.geom_bodyid, robot_bodies)
+        hand_bodies = subtree_bodies(m, m.body(ROBOT_PREFIX + HAND_BODY_NAME).id)  # hand, tcp frame, fingers
+        if not {m.body(ROBOT_PREFIX + n).id for n in FINGER_BODY_NAMES} <= set(hand_bodies):
+            raise InputError("the Panda's fingers are not below its hand body")
+        self._hand_bodies = _as_slice(np.array(sorted(hand_bodies)))
+        self._joint_ids = {m.joint(j).id for rec in scene.records for j in (r.name for r in rec.joints)}
+
+        self.data = closed_data(m, scene.records)
+        self.data.qpos[self.indices.arm_qpos] = q_start
+        self.data.qpos[self.indices.finger_qpos] = gripper_width_m / 2.0
+        self.data.ctrl[self.indices.gripper_actuator] = gripper_width_m / 2.0
+        mujoco.mj_forward(m, self.data)
+        self._gripper_ref_m = float(gripper_width_m)  # rate-limited width reference [m]
+        self._gripper_step_m = GRIPPER_SPEED_MAX * self.control_period_s
+        # Views into MjData, made once: the 1 kHz loop reads and writes these every period
+        # (each MjData attribute access builds a new array object, ~1 us).
+        d = self.data
+        qpos, dof, act = (_as_slice(a) for a in (self.indices.arm_qpos, self.indices.arm_dof,
+                                                 self.indices.arm_actuators))
+        if not all(isinstance(x, slice) for x in (qpos, dof, act)):
+            raise InputError("the Panda's arm joints and motors are not contiguous in the compiled model")
+        self._q, self._qd, self._tau_ext = d.qpos[qpos], d.qvel[dof], d.qfrc_constraint[dof]
+        self._ctrl, self._ctrl_arm = d.ctrl, d.ctrl[act]
+        self._qpos_all = d.qpos
+        self._fingers = tuple(int(a) for a in self.indices.finger_qpos)
+        self._gripper_act = int(self.indices.gripper_actuator)
+        self._connected = False
+
+    # ------------------------------------------------------------------ RobotInterface
+    def connect(self) -> RobotState:
+        """Mark the robot ready for commands; returns the current state, nothing moves."""
+        self._connected = True
+        return self.read_state()
+
+    def read_state(self) -> RobotState:
+        qpos = self._qpos_all
+        f1, f2 = self._fingers
+        return RobotState(
+            t_s=float(self.data.time),
+            q=self._q.copy(),
+            qd=self._qd.copy(),
+            tau_ext_nm=self._tau_ext.copy(),
+            f_ext_n=self._hand_force_world(),
+            gripper_width_m=float(qpos[f1] + qpos[f2]),
+        )
+
+    def send_command(self, command: JointCommand) -> RobotState:
+        """Apply `command` (torque without gravity [Nm], gripper width [m]) for one control period."""
+        if not self._connected:
+            raise RobotStateError("send_command before connect() (or after stop()); call connect() first")
+        tau = np.asarray(command.tau_nm, dtype=float)
+        if tau.shape != (len(ARM_JOINT_NAMES),) or not math.isfinite(tau.dot(tau)):
+            raise InputError(f"command torque must be 7 finite values [Nm], got {tau!r}")
+        width = float(command.gripper_width_m)
+        if not math.isfinite(width):
+            raise InputError(f"command gripper width must be finite [m], got {width!r}")
+        self._ctrl_arm[:] = tau  # clipped at ctrlrange = Franka tau_max; gravity added by gravcomp
+        target = min(max(width, 0.0), GRIPPER_WIDTH_MAX)
+        step = self._gripper_step_m
+        self._gripper_ref_m += min(max(target - self._gripper_ref_m, -step), step)
+        self._ctrl[self._gripper_act] = self._gripper_ref_m / 2.0  # the tendon is half the gap
+        mujoco.mj_step(self.model, self.data)
+        return self.read_state()
+
+    def stop(self) -> None:
+        """Brake to rest (strong joint damping, gripper held), then refuse commands until connect(); idempotent."""
+        if not self._connected:
+            return
+        d, idx = self.data, self.indices
+        for _ in range(int(round(BRAKE_MAX_S / self.control_period_s))):
+            qd = d.qvel[idx.arm_dof]
+            if np.abs(qd).max() < BRAKE_REST_SPEED:
+                break
+            d.ctrl[idx.arm_actuators] = -BRAKE_DAMPING * qd
+            mujoco.mj_step(self.model, d)
+        d.ctrl[idx.arm_actuators] = 0.0
+        self._connected = False
+
+    # ------------------------------------------------------------------ privileged (evaluators, tests)
+    def joint_position(self, joint_name: str) -> float:
+        """Opening of an articulated scene joint, e.g. "microwave_0/door_hinge" [rad] or [m] (ground truth)."""
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint_name)
+        if jid < 0 or jid not in self._joint_ids:
+            names = sorted(self.model.joint(j).name for j in self._joint_ids)
+            raise InputError(f"no articulated joint {joint_name!r} in the scene; joints: {', '.join(names) or 'none'}")
+        return float(self.data.qpos[self.model.jnt_qposadr[jid]])
+
+    def tcp_pose_world(self) -> np.ndarray:
+        """T_world_tcp, 4x4, of the Panda's TCP site (ground truth)."""
+        return site_pose(self.data, self.indices.tcp_site)
+
+    def robot_contacts(self) -> list[tuple[str, str]]:
+        """(robot geom, other geom) names of every current contact between the robot and the scene."""
+        m, d = self.model, self.data
+        out = []
+        for c in d.contact[: d.ncon] if d.ncon else ():
+            g1, g2 = int(c.geom1), int(c.geom2)
+            r1, r2 = self._robot_geom[g1], self._robot_geom[g2]
+            if r1 != r2:
+                rg, og = (g1, g2) if r1 else (g2, g1)
+                out.append((m.geom(rg).name, m.geom(og).name))
+        return out
+
+    # ------------------------------------------------------------------ internals
+    def _hand_force_world(self) -> np.ndarray:
+        """Net external force [N] on the hand and fingers, world frame, shape (3,).
+
+        From MuJoCo's per-body external forces (cfrc_ext, contacts included) after the step;
+        contacts inside the robot are excluded by the SRDF pairs, so this is the force of the scene.
+        """
+        d = self.data
+        if d.ncon == 0:
+            return np.zeros(3)
+        mujoco.mj_rnePostConstraint(self.model, d)
+        return d.cfrc_ext[self._hand_bodies, 3:].sum(axis=0)
+
+
+def _as_slice(a: np.ndarray) -> slice | np.ndarray:
+    """`a` as a slice if it is a contiguous ascending run of indices (faster indexing), else `a`."""
+    a = np.asarray(a)
+    if a.size and np.array_equal(a, np.arange(a[0], a[0] + a.size)):
+        return slice(int(a[0]), int(a[0]) + a.size)
+    return a
+
+
+def _robot_gravity_compensation(spec: mujoco.MjSpec) -> None:
+    """Gravity of every robot body compensated through the arm actuators (like the Franka's own model),
+    the sum of command and compensation clipped at the Franka torque limits."""
+    for body in spec.bodies:
+        if body.name.startswith(ROBOT_PREFIX):
+            body.gravcomp = 1.0
+    for name, tau_max in zip(ARM_JOINT_NAMES, FRANKA_LIMITS.tau_max):
+        joint = spec.joint(ROBOT_PREFIX + name)
+        joint.actgravcomp = True
+        joint.actfrclimited = True
+        joint.actfrcrange = [-tau_max, tau_max]
+
+
+__all__ = ["FrankaSimWorld", "RobotStateError", "ROBOT_PREFIX", "GRIPPER_WIDTH_MAX", "GRIPPER_SPEED_MAX"]
