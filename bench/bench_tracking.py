@@ -21,7 +21,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=60, help="rendered frames (30 Hz)")
     ap.add_argument("--repeats", type=int, default=3, help="timed passes; the best is reported")
-    ap.add_argument("--refinement", default="apriltag")
+    ap.add_argument("--refinement", default="edges", help="corner refinement (robots.tracking_sphere.REFINEMENTS)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))

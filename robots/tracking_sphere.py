@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from artisg.errors import RobotModelError
+from robots.corner_refinement import refine_corners
 
 FaceKind = Literal["square", "triangle"]
 CORNER_ORDER: tuple[str, ...] = ("top_left", "top_right", "bottom_right", "bottom_left")
@@ -419,7 +420,8 @@ def marker_correspondences(layout: MarkerLayout, ids, corners_image: Sequence) -
     )
 
 
-REFINEMENTS: tuple[str, ...] = ("none", "subpix", "contour", "apriltag")
+# "edges": cv2.aruco without refinement, then robots.corner_refinement's edge-line fit.
+REFINEMENTS: tuple[str, ...] = ("none", "subpix", "contour", "apriltag", "edges")
 # cv2.aruco's CORNER_REFINE_APRILTAG reports corners with (0, 0) at the top-left edge of the
 # image, not at the centre of the top-left pixel as the other methods and solvePnP do:
 # measured +0.50 px on synthetic markers; uncorrected it costs ~0.4 mm at 0.6 m.
@@ -432,7 +434,9 @@ class SphereMarkerDetector:
     Corners come back in the pixel-centre convention of solvePnP whatever the refinement.
     Measured on rendered 640x480 views of the 9 cm sphere at 0.6 m (markers ~30 px wide),
     SQPNP + LM pose error, median: "apriltag" (default) 0.45 mm / 0.21 deg, "subpix"
-    3.1 mm / 0.53 deg, "none" 4.7 mm / 0.45 deg.
+    3.1 mm / 0.53 deg, "none" 4.7 mm / 0.45 deg. On the tracking test's rendered door sweep
+    (tip error, 40 frames): "apriltag" 1.07 mm, "edges" 1.21 mm at a fifth of the time,
+    "subpix" 3.5 mm, "none" 4.4 mm.
     """
 
     def __init__(self, layout: MarkerLayout, refinement: str = "apriltag"):
@@ -444,11 +448,13 @@ class SphereMarkerDetector:
             "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
             "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
             "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+            "edges": cv2.aruco.CORNER_REFINE_NONE,
         }[refinement]
         self.layout = layout
         self.refinement = refinement
         self._offset = APRILTAG_CORNER_OFFSET_PX if refinement == "apriltag" else 0.0
         self._detector = cv2.aruco.ArucoDetector(aruco_dictionary(layout.dictionary), params)
+        self._cells = int(aruco_dictionary(layout.dictionary).markerSize) + 2
 
     def detect(self, image: np.ndarray) -> MarkerCorrespondences:
         """Correspondences for one image: uint8 grey (H, W) or RGB (H, W, 3)."""
@@ -457,7 +463,10 @@ class SphereMarkerDetector:
             raise RobotModelError(f"expected a uint8 grey (H, W) or RGB (H, W, 3) image, got {img.dtype} {img.shape}")
         grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         corners, ids, _ = self._detector.detectMarkers(grey)
-        corners = [np.asarray(c, dtype=float) - self._offset for c in corners]
+        if self.refinement == "edges":
+            corners = refine_corners(grey, corners, self._cells) if len(corners) else []
+        else:
+            corners = [np.asarray(c, dtype=float) - self._offset for c in corners]
         return marker_correspondences(self.layout, ids, corners)
 
 

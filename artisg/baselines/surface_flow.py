@@ -71,14 +71,17 @@ class SurfaceTracks:
     seed_px: np.ndarray | None = field(default=None)
 
 
-def _seed_pixel(demo, k0: int) -> np.ndarray | None:
-    """Projection of the tracked tip at the first grasped frame into that frame, or None."""
-    try:
-        from artisg.tracking import track_demo
+def _seed_pixel(demo, k0: int, p1_slam: np.ndarray | None = None) -> np.ndarray | None:
+    """Projection of the tip's first contact p_1 (in the demo's SLAM frame; tracked here if not given)
+    into the first grasped frame, or None."""
+    if p1_slam is None:
+        try:
+            from artisg.tracking import track_demo
 
-        p1 = np.asarray(track_demo(demo).trajectory.positions[k0], float)
-    except ArtisgError:
-        return None
+            p1_slam = track_demo(demo).trajectory.positions[k0]
+        except ArtisgError:
+            return None
+    p1 = np.asarray(p1_slam, float)
     if not np.all(np.isfinite(p1)):
         return None
     T_cam_world = np.linalg.inv(demo.T_world_cam[k0])
@@ -113,13 +116,15 @@ def _lift(px: np.ndarray, depth: np.ndarray, T_world_cam: np.ndarray, K) -> np.n
     return out
 
 
-def track_surface_points(demo, *, seed_region_px: float | None = None, exclude_radius_px: float = 10.0,
+def track_surface_points(demo, *, p1_slam: np.ndarray | None = None, seed_region_px: float | None = None,
+                         exclude_radius_px: float = 10.0,
                          max_points: int = 200, fb_max_px: float = 2.0, min_track_fraction: float = 0.4,
                          min_motion_m: float = 0.02, rng: np.random.Generator) -> SurfaceTracks:
     """Track Shi-Tomasi corners near the interaction through the grasped frames (module docstring).
 
     Args:
         demo: an artisg.demo.Demonstration.
+        p1_slam: the tip's first contact [m] in the demo's SLAM frame, if already tracked.
         seed_region_px: half-size of the seed window around p_1's projection [px]; None = 0.3 of the image width.
         exclude_radius_px: radius around p_1's projection left unseeded (the gripper) [px].
         max_points: most corners to seed (a random subset of rng if more are found).
@@ -140,7 +145,7 @@ def track_surface_points(demo, *, seed_region_px: float | None = None, exclude_r
     gray0 = cv2.cvtColor(demo.frames[k0].color(), cv2.COLOR_RGB2GRAY)
     h, w = gray0.shape
     mask = np.zeros((h, w), np.uint8)
-    seed = _seed_pixel(demo, k0)
+    seed = _seed_pixel(demo, k0, p1_slam)
     if seed is not None and 0 <= seed[0] < w and 0 <= seed[1] < h:
         half = 0.3 * w if seed_region_px is None else float(seed_region_px)
         u0, u1 = int(max(0, seed[0] - half)), int(min(w, seed[0] + half + 1))

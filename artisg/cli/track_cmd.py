@@ -12,11 +12,15 @@ TRACK_COLUMNS = "x y z qx qy qz qw t quality"
 def add_parser(verbs) -> None:
     p = verbs.add_parser("track", help="track the UMI tip through a demonstration folder (sphere PnP + Kalman filter)")
     p.add_argument("demo", metavar="DEMO_DIR", help="a demonstration folder (docs/demo_format.md)")
+    p.add_argument("--graph", metavar="GRAPH",
+                   help="register an anchor-registered demo to this graph's world frame (its scan located the "
+                        "anchor marker); without it such a demo is tracked in its own SLAM frame")
     p.add_argument("--out", metavar="FILE",
                    help=f"write the grasped track as text rows '{TRACK_COLUMNS}' (readable by artisg estimate)")
     p.add_argument("--all-frames", action="store_true", help="with --out: write every frame, not only grasped ones")
     p.add_argument("--no-smooth", action="store_true", help="forward (causal) filter only, no RTS smoother")
-    p.add_argument("--refinement", default="apriltag", help="ArUco corner refinement: none, subpix, contour, apriltag")
+    p.add_argument("--refinement", default="edges",
+                   help="ArUco corner refinement: edges (default: edge-line fit), apriltag, subpix, contour, none")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_track)
@@ -41,7 +45,14 @@ def _track(args) -> int:
 
     options = TrackOptions(refinement=args.refinement, smooth=not args.no_smooth)
     demo = load_demo(args.demo)
-    result = track_demo(demo, options=options, progress=not (args.json or args.quiet))
+    T_world_anchor = None
+    if args.graph:
+        from artisg.memory import load_graph
+        from artisg.registration import anchor_pose_from_meta
+
+        T_world_anchor = anchor_pose_from_meta(load_graph(args.graph).meta, args.graph)
+    result = track_demo(demo, options=options, T_world_anchor=T_world_anchor,
+                        progress=not (args.json or args.quiet))
     grasped = result.grasped_trajectory()
     if args.out:
         atomic_write_bytes(args.out, track_text(result.trajectory if args.all_frames else grasped).encode())
@@ -58,6 +69,8 @@ def _track(args) -> int:
         "n_rejected": result.count("rejected"),
         "n_predicted": result.count("predicted"),
         "duration_s": result.duration_s,
+        "frame": result.frame,
+        "registration": result.registration.method,
         "out": args.out,
         "articulation": articulation,
     }
@@ -72,6 +85,13 @@ def _track(args) -> int:
     if ok.any():
         print(f"reprojection    median {np.median(result.reprojection_rms_px[ok]):.3f} px, "
               f"markers per frame {int(np.median(result.n_markers[ok]))} (median)")
+    reg = result.registration
+    if reg.method == "anchor":
+        a = reg.anchor_in_demo
+        print(f"registration    anchor marker in {len(a.frames)} frames, reprojection {a.rms_px:.2f} px: "
+              f"world (graph) frame")
+    elif reg.method == "none":
+        print("registration    none: the track is in the demo's own SLAM frame (pass --graph to register it)")
     if articulation:
         print(f"articulation    {articulation['type']}, range {articulation['range']:.4f}, "
               f"axis direction {np.round(articulation['axis']['direction'], 4).tolist()}")

@@ -18,7 +18,6 @@ demonstration folder never holds ground truth.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 from dataclasses import dataclass, field
@@ -27,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from artisg.atomic import StagedWriter, staging_dir
-from artisg.errors import ArtisgError, RobotModelError
+from artisg.errors import ArtisgError
+from artisg.registration.anchor_marker import ANCHOR_CORNER_ORDER, AnchorMarker, AnchorMarkerError
 from artisg.scan.folder import SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, load_scan
 from robots.camera import PinholeIntrinsics
-from robots.tracking_sphere import MarkerLayout, MarkerLayoutError, aruco_dictionary, load_layout, save_layout
+from robots.tracking_sphere import MarkerLayout, MarkerLayoutError, load_layout, save_layout
 
 DEMO_FORMAT_NAME = "artisg-demo"
 DEMO_FORMAT_VERSION = 1
@@ -41,7 +41,6 @@ MAX_FPS = 1000.0  # [Hz]
 # scan.json timestamps vs stream index / fps [s]: both are written from the same float.
 TIME_TOL_S = 1e-6
 RIGID_TOL = 1e-6
-ANCHOR_CORNER_ORDER: tuple[str, ...] = ("top_left", "top_right", "bottom_right", "bottom_left")
 
 
 class DemoError(ArtisgError):
@@ -50,48 +49,6 @@ class DemoError(ArtisgError):
     def __init__(self, path, problem: str):
         self.path = str(path)
         super().__init__(f"{self.path}: {problem}")
-
-
-@dataclass(frozen=True)
-class AnchorMarker:
-    """The fixed ArUco marker on the wall that registers a demonstration to the scan frame.
-
-    Marker frame: origin at the marker centre, x right and y up as seen facing it, z out of
-    the wall (OpenCV's ArUco convention). ``side_m`` is the black square's side (its
-    one-cell black border included).
-
-    Attributes:
-        dictionary: cv2.aruco predefined dictionary name, e.g. "DICT_4X4_50".
-        marker_id: the marker's id in that dictionary.
-        side_m: marker side [m].
-    """
-
-    dictionary: str
-    marker_id: int
-    side_m: float
-
-    def __post_init__(self):
-        try:
-            n = aruco_dictionary(self.dictionary).bytesList.shape[0]
-        except RobotModelError as exc:
-            raise DemoError("anchor", str(exc)) from None
-        if isinstance(self.marker_id, bool) or not isinstance(self.marker_id, (int, np.integer)) \
-                or not 0 <= self.marker_id < n:
-            raise DemoError("anchor", f"marker id {self.marker_id!r} is not an integer in [0, {n}) "
-                                      f"of {self.dictionary}")
-        if isinstance(self.side_m, bool) or not isinstance(self.side_m, (int, float)) \
-                or not (math.isfinite(self.side_m) and self.side_m > 0):
-            raise DemoError("anchor", f"marker side must be a number > 0 [m], got {self.side_m!r}")
-
-    def corners_anchor(self) -> np.ndarray:
-        """Marker corners in the marker frame [m], shape (4, 3), in cv2.aruco order (top-left first, clockwise)."""
-        h = self.side_m / 2.0
-        return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-
-    def as_dict(self) -> dict:
-        return {"dictionary": self.dictionary, "id": int(self.marker_id), "side_m": float(self.side_m),
-                "frame": "origin at the marker centre, x right, y up (seen facing it), z out of the wall",
-                "corner_order": list(ANCHOR_CORNER_ORDER)}
 
 
 @dataclass(frozen=True)
@@ -215,7 +172,7 @@ def load_demo(root: str | os.PathLike) -> Demonstration:
             raise DemoError(meta_path, "anchor must be an object {dictionary, id, side_m} or null")
         try:
             marker = AnchorMarker(anchor.get("dictionary"), anchor.get("id"), anchor.get("side_m"))
-        except DemoError as exc:
+        except AnchorMarkerError as exc:
             raise DemoError(meta_path, str(exc)) from None
     gripper = meta.get("gripper")
     if not isinstance(gripper, dict) or "T_sphere_tip" not in gripper:

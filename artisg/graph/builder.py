@@ -20,6 +20,7 @@ from artisg.graph.fusion import VoxelFuser, backproject, depth_gap_borders, pixe
 from artisg.graph.segmenter import GeometricSegmenter, InstanceSegmenter, LabelReadingSegmenter
 from artisg.memory import ElementNode, ObjectNode, SceneGraph
 from artisg.progress import progress as progress_bar
+from artisg.registration.anchor_pose import AnchorNotFound, anchor_sightings, locate_anchor
 from artisg.scan import Scan
 from artisg.scan.folder import ScanError
 from robots.camera import PinholeIntrinsics
@@ -244,8 +245,25 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
     for node, _ in element_nodes:
         graph.add_element(node)
     graph.meta["selected_frames"] = {object_ids[i]: [v.frame for v in views] for i, views in enumerate(chosen)}
+    if scan.anchor is not None:
+        t0 = time.perf_counter()
+        graph.meta["anchor"] = scan_anchor_meta(scan, progress=progress)
+        timing["anchor"] = time.perf_counter() - t0
     graph.meta["timing_s"] = {name: round(v, 4) for name, v in timing.items()}
     return graph.validate()
+
+
+def scan_anchor_meta(scan, progress: bool = False) -> dict:
+    """The room's anchor marker located in `scan` (the graph's world frame), as graph metadata:
+    ``{"marker": {...}, "T_world_anchor": [16], "rms_px", ...}``, or ``{"marker": {...}, "error": "..."}``
+    when the scan does not see it well enough (demos then cannot be registered through it)."""
+    frames = progress_bar(scan.frames, label="anchor  ", enabled=progress)
+    sightings = anchor_sightings((f.color() for f in frames), scan.anchor)
+    try:
+        obs = locate_anchor(sightings, np.array([f.T_world_cam for f in scan.frames]), scan.intrinsics, scan.anchor)
+    except AnchorNotFound as exc:
+        return {"marker": scan.anchor.as_dict(), "error": str(exc)}
+    return {"marker": scan.anchor.as_dict(), **obs.as_dict()}
 
 
 def _crop(points_world: np.ndarray, depth_m: np.ndarray, T_world_cam: np.ndarray, K: PinholeIntrinsics,

@@ -28,6 +28,7 @@ import numpy as np
 
 from artisg.atomic import StagedWriter, staging_dir
 from artisg.errors import ArtisgError
+from artisg.registration.anchor_marker import AnchorMarker, AnchorMarkerError
 from robots.camera import PinholeIntrinsics
 
 SCAN_FORMAT_NAME = "artisg-scan"
@@ -124,6 +125,8 @@ class Scan:
         frames: the frames in order.
         instance_labels: instance id -> label, from the instance segmenter (empty if none).
         source: free-form provenance (informational only; never used to read ground truth).
+        anchor: the fixed wall marker the room carries (what it looks like, not where it is:
+            `artisg.registration.locate_anchor` finds it in the frames), or None.
     """
 
     root: Path
@@ -131,6 +134,7 @@ class Scan:
     frames: tuple[ScanFrame, ...]
     instance_labels: dict[int, str] = field(default_factory=dict)
     source: dict = field(default_factory=dict)
+    anchor: AnchorMarker | None = None
 
     @property
     def has_instances(self) -> bool:
@@ -216,7 +220,17 @@ def load_scan(root: str | os.PathLike) -> Scan:
                 kind = "an 8-bit RGB" if bits == 8 else "a single-channel 16-bit (millimetres)"
                 raise ScanError(path, f"must be {kind} PNG, got {bit_depth}-bit colour type {colour_type}")
         frames.append(ScanFrame(i, t, _pose(pose, meta_path, i), color, depth, inst))
-    return Scan(root, intrinsics, tuple(frames), labels, meta.get("source") or {})
+    anchor = None
+    if meta.get("anchor") is not None:
+        try:
+            anchor = AnchorMarker.from_dict(meta["anchor"])
+        except AnchorMarkerError as exc:
+            raise ScanError(meta_path, str(exc)) from None
+    return Scan(root, intrinsics, tuple(frames), labels, meta.get("source") or {}, anchor)
+
+
+# zlib level 1: ~40 % faster writes than OpenCV's default 3 for ~3 % larger files (lossless either way).
+PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 
 class ScanWriter(StagedWriter):
@@ -226,7 +240,7 @@ class ScanWriter(StagedWriter):
     """
 
     def __init__(self, root: str | os.PathLike, intrinsics: PinholeIntrinsics, *, with_instances: bool = False,
-                 source: dict | None = None):
+                 source: dict | None = None, anchor: AnchorMarker | None = None):
         self.root = Path(root)
         if not self.root.parent.is_dir():
             raise ScanError(self.root.parent, "output folder's parent does not exist")
@@ -235,6 +249,7 @@ class ScanWriter(StagedWriter):
         self.intrinsics = intrinsics
         self.with_instances = with_instances
         self.source = dict(source or {})
+        self.anchor = anchor
         self.instance_labels: dict[int, str] = {}
         self._tmp = staging_dir(self.root)
         for sub in ("color", "depth") + (("instances",) if with_instances else ()):
@@ -246,16 +261,16 @@ class ScanWriter(StagedWriter):
         """Add a frame: RGB (H, W, 3) uint8, depth [m] (H, W) with NaN/0 for no reading, pose 4x4, time [s]."""
         i = len(self._frames)
         name = f"{i:06d}.png"
-        cv2.imwrite(str(self._tmp / "color" / name), np.ascontiguousarray(color_rgb[:, :, ::-1]))
+        cv2.imwrite(str(self._tmp / "color" / name), np.ascontiguousarray(color_rgb[:, :, ::-1]), PNG_FAST)
         d = np.nan_to_num(np.asarray(depth_m, dtype=float), nan=0.0)
         d_mm = np.clip(np.round(d / DEPTH_UNIT_M), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-        cv2.imwrite(str(self._tmp / "depth" / name), d_mm)
+        cv2.imwrite(str(self._tmp / "depth" / name), d_mm, PNG_FAST)
         entry = {"color": f"color/{name}", "depth": f"depth/{name}", "t": float(t),
                  "T_world_cam": np.asarray(T_world_cam, dtype=float).reshape(-1).tolist()}
         if self.with_instances:
             if instances is None:
                 raise ScanError(self.root, f"frame {i}: this scan records instances; none given")
-            cv2.imwrite(str(self._tmp / "instances" / name), np.asarray(instances).astype(np.uint16))
+            cv2.imwrite(str(self._tmp / "instances" / name), np.asarray(instances).astype(np.uint16), PNG_FAST)
             entry["instances"] = f"instances/{name}"
         self._frames.append(entry)
 
@@ -270,6 +285,8 @@ class ScanWriter(StagedWriter):
             "frames": self._frames,
             "source": self.source,
         }
+        if self.anchor is not None:
+            meta["anchor"] = self.anchor.as_dict()
         if self.with_instances:
             meta["instances"] = {str(i): {"label": lab} for i, lab in sorted(self.instance_labels.items())}
         (self._tmp / SCAN_JSON).write_text(json.dumps(meta, indent=1))

@@ -8,7 +8,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from artisg.demo.folder import AnchorMarker
+from artisg.registration.anchor_marker import AnchorMarker
 from artisg.errors import SceneError
 from artisg.sim.sim_scene import SimScene
 from robots.tracking_sphere import DEFAULT_DESIGN, SphereDesign, aruco_dictionary
@@ -101,3 +101,11 @@ def add_anchor_marker(spec: mujoco.MjSpec, anchor: PlacedAnchor, name: str = MAR
     spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name, pos=pos.tolist(),
                             quat=quat.tolist(), material=mat.name, contype=0, conaffinity=0, castshadow=False)
     return name
+
+
+def with_anchor_marker(scene: SimScene, anchor: PlacedAnchor) -> SimScene:
+    """A copy of `scene` with the printed anchor marker on its plate (the scene itself is unchanged)."""
+    spec = scene.spec.copy()
+    add_anchor_marker(spec, anchor)
+    return SimScene(scene.name, scene.seed, spec, scene.records, scene.placements, scene.room_bounds,
+                    scene.anchor_pose_world)

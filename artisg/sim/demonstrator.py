@@ -915,7 +915,8 @@ def demonstrate(scene: SimScene, out_dir: str | os.PathLike, *, element_id: str,
                 registration: str = "anchor", rng: np.random.Generator, faults: DemoFaults = DemoFaults(),
                 noise: SensorNoise = SensorNoise.default(), fps: float = DEFAULT_FPS,
                 open_duration_s: float | None = None, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
-                progress: bool = True, truth_path: str | os.PathLike | None = None) -> Path:
+                progress: bool = True, truth_path: str | os.PathLike | None = None,
+                sphere_visibility: bool = True) -> Path:
     """Simulate a person opening `element_id` and write the demonstration folder `out_dir` all-or-nothing.
 
     The motion is `plan_demo`'s. Each frame is rendered at the true camera pose (colour and
@@ -925,7 +926,9 @@ def demonstrate(scene: SimScene, out_dir: str | os.PathLike, *, element_id: str,
     hides the sphere, drops frames, makes the SLAM jump. With `truth_path` the ground truth
     goes to that JSON file, which must lie outside `out_dir`. `rng` seeds everything; motion,
     noise and faults draw from separate child streams. Nothing is left at `out_dir` if it fails
-    or is interrupted. Returns `out_dir`.
+    or is interrupted. With ``sphere_visibility=False`` the truth file leaves the sphere's
+    visible pixel counts out (null) and each frame is rendered without the segmentation pass.
+    Returns `out_dir`.
     """
     if not isinstance(noise, SensorNoise):
         raise InputError(f"noise must be a SensorNoise, got {type(noise).__name__}")
@@ -973,8 +976,9 @@ def demonstrate(scene: SimScene, out_dir: str | os.PathLike, *, element_id: str,
         kept = np.flatnonzero(~dropped)
         for j, k in enumerate(progress_bar(kept, total=len(kept), label="demo", enabled=progress)):
             renderer.pose(float(plan.q[k]), plan.T_world_tip[k], float(plan.opening_m[k]), not hidden[k])
-            rgb, depth, instances = renderer.render(plan.T_world_cam[k])
-            sphere_px[k] = int(np.count_nonzero(instances == SPHERE_PIXEL_ID))
+            rgb, depth, instances = renderer.render(plan.T_world_cam[k], instances=sphere_visibility)
+            if instances is not None:
+                sphere_px[k] = int(np.count_nonzero(instances == SPHERE_PIXEL_ID))
             writer.add(apply_color_noise(rgb, noise, rng_color),
                        apply_depth_noise(depth, renderer.intrinsics, noise, rng_depth),
                        T_slam_cam[k], int(k), bool(plan.grasped[k]))
@@ -998,9 +1002,10 @@ def _truth_doc(scene, plan: DemoPlan, out_dir, in_view, seen_fraction, sphere_px
             "opening_m": float(plan.opening_m[k]),
             "T_world_tip": _pose_json(plan.T_world_tip[k]), "T_world_cam": _pose_json(plan.T_world_cam[k]),
             "sphere_in_view": bool(in_view[k]), "sphere_hidden": bool(hidden[k]),
-            "sphere_px": int(sphere_px[k]) if rendered else None,
-            "sphere_seen_fraction": round(float(seen_fraction[k]), 4) if rendered else None,
-            "sphere_visible": bool(seen_fraction[k] >= SPHERE_VISIBLE_FRACTION) if rendered else None,
+            "sphere_px": int(sphere_px[k]) if rendered and sphere_px[k] >= 0 else None,
+            "sphere_seen_fraction": round(float(seen_fraction[k]), 4) if rendered and sphere_px[k] >= 0 else None,
+            "sphere_visible": bool(seen_fraction[k] >= SPHERE_VISIBLE_FRACTION)
+            if rendered and sphere_px[k] >= 0 else None,
         })
     return {
         "format": "artisg-demo-truth", "version": 1, "demo": str(out_dir), "scene": scene.name, "seed": scene.seed,

@@ -22,6 +22,7 @@ from artisg.atomic import atomic_write_bytes
 from artisg.errors import InputError
 from artisg.progress import progress as progress_bar
 from artisg.scan.folder import ScanWriter
+from artisg.sim.anchor import scene_anchor, with_anchor_marker
 from artisg.sim.records import closed_data, subtree_bodies
 from artisg.sim.sensor_noise import SensorNoise, apply_color_noise, apply_depth_noise, slam_poses
 from artisg.sim.sim_scene import SimScene
@@ -61,6 +62,14 @@ WALK_SPEED_M_S = 0.5  # timestamps: frames are keyframes spaced along a walk at 
 ORBIT_RADII_FACTOR = (1.4, 1.0)  # user scenes: orbits at these multiples of the base radius [-]
 ORBIT_MIN_RADIUS_M = 1.3  # [m]
 ORBIT_MARGIN_M = 0.9  # base radius = objects' horizontal half-diagonal + this [m]
+# The scan starts with a glance at the room's anchor marker (as each demonstration does), so that the
+# graph can locate it and demonstrations register to the scan frame through it.
+ANCHOR_GLANCE_FRAMES = 10  # keyframes looking at the anchor, taken from the scan's frame budget
+ANCHOR_GLANCE_MIN_SCAN = 30  # shorter scans skip the glance
+ANCHOR_GLANCE_DISTANCE_M = (0.8, 1.2)  # eye to marker, horizontally [m]
+ANCHOR_GLANCE_ANGLE_DEG = 25.0  # off the marker normal, either side, at most [deg]
+ANCHOR_GLANCE_STEP_M = 0.05  # head moves between glance keyframes [m]
+ANCHOR_GLANCE_CANDIDATES = 24
 SEGMENTER_NOTE = ("object-instance ids stand in for a trained 3D instance segmenter's output; "
                   "in this simulated scan they come from the renderer's segmentation and are ideal")
 Z = np.array([0.0, 0.0, 1.0])
@@ -309,6 +318,48 @@ def _orbit(scene: SimScene, n_frames: int, rng: np.random.Generator) -> Walk:
     return Walk(T, arc / WALK_SPEED_M_S, length)
 
 
+def plan_anchor_glance(scene: SimScene, T_world_anchor: np.ndarray, n_frames: int,
+                       rng: np.random.Generator) -> np.ndarray | None:
+    """True camera poses (n_frames, 4, 4) of a person standing in front of the anchor marker and looking at
+    it, or None when no candidate viewpoint has a clear line of sight (checked by ray casting)."""
+    model = scene.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    centre, normal = T_world_anchor[:3, 3], T_world_anchor[:3, 2]
+    n_xy = normal[:2] / max(np.linalg.norm(normal[:2]), 1e-9)
+    side = np.array([-n_xy[1], n_xy[0]])
+    for _ in range(ANCHOR_GLANCE_CANDIDATES):
+        dist = rng.uniform(*ANCHOR_GLANCE_DISTANCE_M)
+        angle = math.radians(rng.uniform(-ANCHOR_GLANCE_ANGLE_DEG, ANCHOR_GLANCE_ANGLE_DEG))
+        xy = centre[:2] + dist * (math.cos(angle) * n_xy + math.sin(angle) * side)
+        eye = np.r_[xy, EYE_HEIGHT_M + rng.uniform(-EYE_HEIGHT_SPREAD_M, EYE_HEIGHT_SPREAD_M)]
+        eyes = eye + np.cumsum(rng.normal(0.0, ANCHOR_GLANCE_STEP_M / 2, (n_frames, 3)), axis=0) * [1, 1, 0.3]
+        if all(_clear_line(model, data, centre + 0.01 * normal, e) for e in eyes):
+            return np.array([look_at_opencv(e, centre + rng.normal(0.0, 0.02, 3),
+                                            math.radians(rng.normal(0.0, ROLL_JITTER_DEG))) for e in eyes])
+    return None
+
+
+def _clear_line(model, data, a: np.ndarray, b: np.ndarray) -> bool:
+    """No visible geometry between points a and b [m] (and b not inside a room wall)."""
+    v = b - a
+    length = float(np.linalg.norm(v))
+    geomid = np.zeros(1, np.int32)
+    groups = np.array([int(g in VISIBLE_GEOM_GROUPS) for g in range(6)], np.uint8)
+    hit = mujoco.mj_ray(model, data, a, v / length, groups, 1, -1, geomid)
+    return hit < 0 or hit > length
+
+
+def _prepend(glance: np.ndarray, walk: Walk) -> Walk:
+    """`walk` preceded by the glance keyframes; the walk from the anchor to the scan's start is not filmed."""
+    gap = float(np.linalg.norm(walk.T_world_cam[0, :3, 3] - glance[-1, :3, 3]))
+    steps = np.linalg.norm(np.diff(glance[:, :3, 3], axis=0), axis=1)
+    t_glance = np.concatenate([[0.0], np.cumsum(np.maximum(steps, 0.05) / WALK_SPEED_M_S)])
+    t0 = t_glance[-1] + max(gap, 0.1) / WALK_SPEED_M_S
+    return Walk(np.concatenate([glance, walk.T_world_cam]), np.concatenate([t_glance, t0 + walk.t - walk.t[0]]),
+                walk.length_m + gap + float(steps.sum()))
+
+
 def _check_frames(n_frames) -> int:
     if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or not 1 <= n_frames <= MAX_FRAMES:
         raise InputError(f"number of frames must be an integer in 1..{MAX_FRAMES}, got {n_frames!r}")
@@ -374,8 +425,9 @@ class ScanRenderer:
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(shadows)
 
-    def render(self, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8, true planar depth [m] (H, W) float32 (NaN = nothing hit), instance ids (H, W) int32."""
+    def render(self, T_world_cam: np.ndarray, instances: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """RGB (H, W, 3) uint8, true planar depth [m] (H, W) float32 (NaN = nothing hit), instance ids (H, W) int32
+        (None with ``instances=False``: one render pass fewer)."""
         # mjv_updateScene reads the camera pose from data.cam_xpos/cam_xmat: set them directly (no mj_forward).
         self._data.cam_xpos[self._cam] = T_world_cam[:3, 3]
         self._data.cam_xmat[self._cam] = (T_world_cam[:3, :3] @ R_MJCAM_CV).reshape(-1)
@@ -387,12 +439,14 @@ class ScanRenderer:
             depth = r.render().copy()
         finally:
             r.disable_depth_rendering()
+        depth[depth >= 0.999 * self._far_m] = np.nan
+        if not instances:
+            return rgb, depth, None
         r.enable_segmentation_rendering()
         try:
             seg = r.render()
         finally:
             r.disable_segmentation_rendering()
-        depth[depth >= 0.999 * self._far_m] = np.nan
         is_geom = (seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[:, :, 0] >= 0)
         instances = self._lut[np.where(is_geom, seg[:, :, 0], self.model.ngeom)]
         return rgb, depth, instances
@@ -436,14 +490,23 @@ def scan_scene(scene: SimScene, out_dir: str | os.PathLike, *, n_frames: int = D
         raise InputError(f"noise must be a SensorNoise, got {type(noise).__name__}")
     out_dir = Path(out_dir)
     truth_file = _check_truth_path(truth_path, out_dir)
-    rng_walk, rng_depth, rng_color, rng_pose = rng.spawn(4)
-    walk = plan_walk(scene, n_frames, rng_walk)
+    rng_walk, rng_depth, rng_color, rng_pose, rng_glance = rng.spawn(5)
+    # The room's anchor marker is printed on its plate, as in the demonstrations (the scan sees, not knows, it).
+    anchor = scene_anchor(scene) if scene.anchor_pose_world is not None else None
+    glance = None
+    if anchor is not None and n_frames >= ANCHOR_GLANCE_MIN_SCAN:
+        glance = plan_anchor_glance(scene, anchor.T_world_anchor, ANCHOR_GLANCE_FRAMES, rng_glance)
+    walk = plan_walk(scene, n_frames - (0 if glance is None else len(glance)), rng_walk)
+    if glance is not None:
+        walk = _prepend(glance, walk)
     T_reported = slam_poses(walk.T_world_cam, noise, rng_pose)
     source = {"generator": "artisg scan (MuJoCo simulation)", "scene": scene.name, "seed": scene.seed,
               "camera": f"head-mounted RGB-D, fovy {FOVY_DEG} deg", "noise": noise.as_dict(),
               "poses": "SLAM estimate (noisy)", "instances": SEGMENTER_NOTE if with_instances else None}
-    with ScanRenderer(scene, width, height) as renderer, \
-            ScanWriter(out_dir, renderer.intrinsics, with_instances=with_instances, source=source) as writer:
+    world = scene if anchor is None else with_anchor_marker(scene, anchor)
+    with ScanRenderer(world, width, height) as renderer, \
+            ScanWriter(out_dir, renderer.intrinsics, with_instances=with_instances, source=source,
+                       anchor=None if anchor is None else anchor.marker) as writer:
         if with_instances:
             writer.instance_labels = dict(renderer.instance_labels)
         for i in progress_bar(range(n_frames), total=n_frames, label="scan", enabled=progress):

@@ -152,7 +152,7 @@ class SpherePoseEstimator:
         refinement: corner refinement of robots.tracking_sphere.SphereMarkerDetector.
     """
 
-    def __init__(self, layout: MarkerLayout, intrinsics: PinholeIntrinsics, refinement: str = "apriltag",
+    def __init__(self, layout: MarkerLayout, intrinsics: PinholeIntrinsics, refinement: str = "edges",
                  use_roi: bool = True):
         self.detector = SphereMarkerDetector(layout, refinement=refinement)
         self.intrinsics = intrinsics

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from artisg.errors import ArtisgError, InputError
 from artisg.memory.articulation import Trajectory
 from artisg.progress import progress as progress_bar
+from artisg.registration.demo_registration import Registration, register_demo
 from artisg.tracking.pose_filter import (
     STATUS_MEASURED,
     STATUS_PREDICTED,
@@ -40,7 +41,7 @@ class TrackOptions:
         filter: the Kalman filter's noise model and gate.
     """
 
-    refinement: str = "apriltag"
+    refinement: str = "edges"
     smooth: bool = True
     min_markers: int = 1
     filter: PoseFilterParams = field(default_factory=PoseFilterParams)
@@ -57,14 +58,15 @@ class TrackResult:
     """The tracked tip of one demonstration; arrays have one row per stored frame (N).
 
     Attributes:
-        trajectory: T_world_tip over all frames (the demo's world = SLAM frame), quality 0
-            where not measured.
+        trajectory: T_world_tip over all frames in the frame `registration.frame` names (the
+            world/scan frame once registered), quality 0 where not measured.
         status: "measured" | "rejected" | "predicted", shape (N,).
         reprojection_rms_px: PnP reprojection RMS [px], NaN without a pose, shape (N,).
         n_markers: sphere markers used, shape (N,).
         raw_poses: unfiltered T_world_tip rows [x y z qx qy qz qw], NaN without a pose, shape (N, 7).
         mahalanobis2: squared Mahalanobis distance to the prediction, NaN without a pose, shape (N,).
         grasped: the demo's grasp flags, shape (N,).
+        registration: how the demo's SLAM frame was mapped to the world frame.
     """
 
     trajectory: Trajectory
@@ -74,6 +76,12 @@ class TrackResult:
     raw_poses: np.ndarray
     mahalanobis2: np.ndarray
     grasped: np.ndarray
+    registration: Registration
+
+    @property
+    def frame(self) -> str:
+        """"world" (registered or shared with the scan) or "demo-slam" (not registered)."""
+        return self.registration.frame
 
     def count(self, status: str) -> int:
         return int(np.sum(self.status == status))
@@ -92,6 +100,7 @@ class TrackResult:
 
 
 def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOptions | None = None,
+               T_world_anchor: np.ndarray | None = None, gravity_aligned: bool = True,
                progress: bool = False) -> TrackResult:
     """Track the UMI tip through a demonstration.
 
@@ -100,6 +109,11 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
             intrinsics, sphere_layout, T_sphere_tip, grasped).
         layout: marker layout to use instead of the demo's own (e.g. a calibrated print).
         options: TrackOptions.
+        T_world_anchor: the anchor marker's pose in the world (scan) frame (from the graph
+            or the scan, artisg.registration.locate_anchor); registers an "anchor" demo to
+            the world frame (artisg.registration.register_demo). Without it an "anchor" demo
+            is tracked in its own SLAM frame (``result.frame == "demo-slam"``).
+        gravity_aligned: the SLAM frames are z-up (registration fits yaw + translation).
         progress: draw a progress bar on stderr.
 
     Per frame: detect the layout's markers, PnP on all corners (SQPNP + LM) -> T_cam_sphere
@@ -109,13 +123,15 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
 
     Raises:
         TrackingError: fewer than 2 frames, or no frame shows enough sphere markers.
+        AnchorNotFound: `T_world_anchor` is given but the demo's first frames do not show the anchor.
     """
     opts = options or TrackOptions()
     n = len(demo.frames)
     if n < 2:
         raise TrackingError(f"{getattr(demo, 'root', 'demo')}: {n} frame(s); tracking needs at least 2")
+    registration = register_demo(demo, T_world_anchor, gravity_aligned=gravity_aligned)
     estimator = SpherePoseEstimator(layout or demo.sphere_layout, demo.intrinsics, refinement=opts.refinement)
-    T_world_cam = demo.T_world_cam
+    T_world_cam = registration.T_world_slam @ demo.T_world_cam
     t = demo.t
     T_meas = np.full((n, 4, 4), np.nan)
     cov = np.full((n, 6, 6), np.nan)
@@ -145,7 +161,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
     return TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
-                       np.asarray(demo.grasped, dtype=bool))
+                       np.asarray(demo.grasped, dtype=bool), registration)
 
 
 __all__ = ["QUALITY_REF_STD_M", "STATUS_MEASURED", "STATUS_PREDICTED", "STATUS_REJECTED", "TrackOptions",
