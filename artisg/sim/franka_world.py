@@ -64,6 +64,22 @@ class RobotStateError(InputError):
     """The simulated robot was used out of order (command before connect, after stop)."""
 
 
+PEDESTAL_HALF_SIDE_M = 0.12
+PEDESTAL_MIN_HEIGHT_M = 0.01
+
+
+def _add_pedestal(spec, T_world_base: np.ndarray) -> None:
+    """A column under a raised base (a mobile base's lift): drawn, and colliding with nothing (the arm's
+    links cannot reach it below their own base; the planner does not know it)."""
+    z = float(T_world_base[2, 3])
+    if z < PEDESTAL_MIN_HEIGHT_M:
+        return
+    spec.worldbody.add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            size=[PEDESTAL_HALF_SIDE_M, PEDESTAL_HALF_SIDE_M, z / 2],
+                            pos=[float(T_world_base[0, 3]), float(T_world_base[1, 3]), z / 2],
+                            rgba=[0.35, 0.35, 0.38, 1.0], contype=0, conaffinity=0)
+
+
 class FrankaSimWorld:
     """A Panda at T_world_base in a copy of `scene`, stepped at 1 kHz; implements RobotInterface.
 
@@ -99,6 +115,7 @@ class FrankaSimWorld:
 
         spec = scene.spec.copy()
         attach_panda(spec, self.T_world_base, prefix=ROBOT_PREFIX)
+        _add_pedestal(spec, self.T_world_base)
         spec.option.timestep = self.control_period_s
         _robot_gravity_compensation(spec)
         for link in FLOOR_LINKS:  # the world body holds the floor, walls and counters

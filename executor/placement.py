@@ -1,0 +1,275 @@
+"""Base placement: where to stand the Panda (panda_link0 on the floor, z up) so that it reaches a whole TCP path.
+
+Candidates form a grid in front of the target: distance from the grasp point along the
+front direction, lateral offset along the front, and a yaw offset from facing the grasp
+point. A candidate is dropped if the base's footprint disc (BASE_RADIUS_M + margin) overlaps
+any object's box footprint, or if a path point leaves the arm's reach shell around the
+shoulder (judged at the wrist centre). The rest are ranked by a geometric score, and the best TOP_K are scored by a
+coarse IK (damped least squares on Pinocchio, a subsample of the path): success = every
+sampled pose within tolerance; among successes the largest joint-limit margin wins. Scoring stops
+early (in geometric order) at a success with GOOD_MARGIN_RAD, or at ENOUGH_SUCCESSES successes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from executor.errors import Unreachable
+from executor.ik import POS_TOL_M, ROT_TOL_RAD
+from executor.obstacles import ObstacleBox
+from robots.limits import FRANKA_LIMITS
+from robots.panda import Q_HOME, PandaPinocchio
+
+BASE_RADIUS_M = 0.15  # the Panda base's footprint radius [m]
+BASE_CLEARANCE_M = 0.08  # extra room between the base and any object box [m]
+SHOULDER_BASE = np.array([0.0, 0.0, 0.333])  # panda_joint2 in the base frame [m]
+# Reach is judged at the wrist centre, WRIST_BEHIND_TCP_M behind the TCP along -approach (hand 0.1034 m +
+# flange 0.107 m): upper arm 0.316 m + forearm 0.384 m put it at most ~0.76 m from the shoulder, stretched.
+WRIST_BEHIND_TCP_M = 0.21
+REACH_MAX_M = 0.72  # keeps the elbow bent (away from the q4 -> 0 singularity)
+REACH_MIN_M = 0.15
+REACH_PREFERRED_M = 0.5
+TOP_K = 10  # candidates scored by coarse IK
+COARSE_POSES = 8  # path poses the coarse IK checks per candidate
+COARSE_FIRST_ITERATIONS = 60
+COARSE_ITERATIONS = 15
+COARSE_DAMPING = 0.05  # DLS damping [m or rad]
+COARSE_STEP_MAX_RAD = 0.3  # largest joint step per DLS iteration [rad]
+COARSE_LIMIT_GAIN = 0.5  # null-space push away from a limit closer than LIMIT_BAND_RAD [1/iteration]
+LIMIT_BAND_RAD = 0.4
+# Geometric ranking: a hand pointing back at the base (approach against the base->TCP direction) is costly.
+FACING_AWAY_COS = 0.2  # wanted minimum of cos(horizontal approach, base->TCP)
+FACING_WEIGHT = 0.5  # cost per unit of cosine short of FACING_AWAY_COS
+# Stop scoring once a candidate is reached with at least this joint-limit margin [rad].
+GOOD_MARGIN_RAD = 0.15
+HEIGHT_COST_PER_M = 0.2  # a taller pedestal ranks a little lower than the floor
+# ... or once this many candidates are reached; the best margin among those scored wins.
+ENOUGH_SUCCESSES = 2
+# Coarse IK counts as reached within this multiple of the fine IK tolerance (it is only a screen).
+COARSE_TOL_FACTOR = 2.0
+COARSE_CONVERGED = 0.3  # a coarse pose is done within this fraction of the fine tolerance
+LIMIT_EPS_RAD = 0.04  # coarse solutions stay this far inside the limits (the fine IK keeps 0.03) [rad]
+
+# A seed for a gripper pointing down (TCP z = -base z), hand's x along base -y... the ready pose.
+Q_DOWN = np.array([0.0, -0.5, 0.0, -2.3, 0.0, 1.8, np.pi / 4])
+Q_DOWN.setflags(write=False)
+DOWN_APPROACH_COS = 0.7  # an approach with z-component below -this uses Q_DOWN
+
+
+@dataclass(frozen=True)
+class PlacementGrid:
+    """Candidate base poses relative to the grasp point (front frame: n = out of the front, l = along it).
+
+    Attributes:
+        distances_m: base distance from the grasp point along the front normal [m].
+        laterals_m: offsets along the front [m].
+        yaws_rad: yaw offsets from facing the grasp point [rad].
+        heights_m: heights of panda_link0 above the floor [m]; 0 = on the floor. The default lets the
+            search raise the arm on its mobile base's column (0.25 or 0.5 m, as a Franka on a
+            mobile platform or a table stands) to reach a microwave on a counter or a fridge
+            handle a floor-mounted arm cannot; (0.0,) keeps it on the floor.
+    """
+
+    distances_m: tuple[float, ...] = (0.4, 0.5, 0.6, 0.7, 0.8)
+    laterals_m: tuple[float, ...] = (-0.45, -0.3, -0.15, 0.0, 0.15, 0.3, 0.45)
+    yaws_rad: tuple[float, ...] = (-0.4, 0.0, 0.4)
+    heights_m: tuple[float, ...] = (0.0, 0.25, 0.5)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """The chosen base pose and its coarse-IK figures.
+
+    Attributes:
+        T_world_base: base pose in the world, 4x4 (z up, on the floor).
+        q_seed: coarse IK solution at the first path pose [rad], shape (7,): the fine IK's seed.
+        max_pos_err_m: worst coarse-IK position error over the sampled poses [m].
+        max_rot_err_rad: worst orientation error [rad].
+        limit_margin_rad: smallest distance of a sampled solution to a joint limit [rad].
+        n_candidates: grid candidates; n_feasible: left after footprint and reach checks; n_scored: IK-scored.
+        sample_index: the path poses the coarse IK solved, shape (S,).
+        q_samples: its solutions there [rad], shape (S, 7): a posture reference for the fine IK.
+    """
+
+    T_world_base: np.ndarray
+    q_seed: np.ndarray
+    max_pos_err_m: float
+    max_rot_err_rad: float
+    limit_margin_rad: float
+    n_candidates: int
+    n_feasible: int
+    n_scored: int
+    sample_index: np.ndarray
+    q_samples: np.ndarray
+    scores: list = field(default_factory=list, repr=False)
+
+
+def base_pose(xy: np.ndarray, yaw: float, height_m: float = 0.0) -> np.ndarray:
+    """T_world_base at xy [m], ``height_m`` above the floor, with yaw [rad] about world z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = xy
+    T[2, 3] = height_m
+    return T
+
+
+def seed_for(T_base_tcp: np.ndarray) -> np.ndarray:
+    """Q_HOME (hand horizontal, along base x) unless the approach points down: then Q_DOWN."""
+    return np.array(Q_DOWN if T_base_tcp[2, 2] < -DOWN_APPROACH_COS else Q_HOME)
+
+
+def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray, *,
+              first_iterations: int = COARSE_FIRST_ITERATIONS, iterations: int = COARSE_ITERATIONS):
+    """Damped-least-squares IK along poses (M, 4, 4) in the base frame, warm-started pose to pose.
+
+    Joints stay LIMIT_EPS_RAD inside the Franka limits (clipped); within LIMIT_BAND_RAD of a
+    limit a null-space push moves them away. Returns (q (M, 7), pos_err_m (M,), rot_err_rad (M,)).
+    """
+    import pinocchio as pin
+
+    model, data, fid = pin_model.model, pin_model.data, pin_model.tcp_frame_id
+    local = pin.ReferenceFrame.LOCAL
+    lo = FRANKA_LIMITS.q_min + LIMIT_EPS_RAD
+    hi = FRANKA_LIMITS.q_max - LIMIT_EPS_RAD
+    band_lo, band_hi = lo + LIMIT_BAND_RAD, hi - LIMIT_BAND_RAD
+    q = pin_model.full_q(np.clip(q0, lo, hi))
+    M = len(T_base_tcp)
+    qs = np.empty((M, 7))
+    pe = np.empty(M)
+    re = np.empty(M)
+    lam2 = COARSE_DAMPING ** 2
+    diag = np.arange(6)
+    p_tol2 = (COARSE_CONVERGED * POS_TOL_M) ** 2
+    r_tol2 = (COARSE_CONVERGED * ROT_TOL_RAD) ** 2
+    for k in range(M):
+        target = pin.SE3(T_base_tcp[k][:3, :3], T_base_tcp[k][:3, 3])
+        n_it = first_iterations if k == 0 else iterations
+        for it in range(n_it + 1):
+            pin.framesForwardKinematics(model, data, q)
+            err = pin.log6(data.oMf[fid].actInv(target)).vector  # in the TCP frame
+            if it == n_it or (err[:3] @ err[:3] < p_tol2 and err[3:] @ err[3:] < r_tol2):
+                break
+            J = pin.computeFrameJacobian(model, data, q, fid, local)[:, :7]
+            A = J @ J.T
+            A[diag, diag] += lam2
+            dq = J.T @ np.linalg.solve(A, err)
+            qa = q[:7]
+            if np.any(qa < band_lo) or np.any(qa > band_hi):
+                push = COARSE_LIMIT_GAIN * (np.maximum(0.0, band_lo - qa) - np.maximum(0.0, qa - band_hi))
+                dq += push - J.T @ np.linalg.solve(A, J @ push)  # its null-space part
+            step = np.abs(dq).max()
+            if step > COARSE_STEP_MAX_RAD:
+                dq *= COARSE_STEP_MAX_RAD / step
+            q[:7] = np.minimum(np.maximum(qa + dq, lo), hi)
+        pe[k] = np.sqrt(err[:3] @ err[:3])  # log6's translation part: the position error up to O(angle)
+        re[k] = np.sqrt(err[3:] @ err[3:])
+        qs[k] = q[:7]
+    return qs, pe, re
+
+
+def limit_margin(q: np.ndarray) -> float:
+    """Smallest distance [rad] of configurations (M, 7) to a Franka position limit."""
+    q = np.atleast_2d(q)
+    return float(np.min(np.minimum(q - FRANKA_LIMITS.q_min, FRANKA_LIMITS.q_max - q)))
+
+
+def front_frame(T_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, l): the horizontal unit direction out of the front (against the first pose's approach)
+    and the direction along the front (z x n)."""
+    a = T_world_tcp[0][:3, 2]
+    n = -np.array([a[0], a[1], 0.0])
+    if np.linalg.norm(n) < 1e-3:  # a vertical approach: face the path's horizontal spread, else world x
+        d = T_world_tcp[-1][:3, 3] - T_world_tcp[0][:3, 3]
+        n = np.array([d[0], d[1], 0.0]) if np.hypot(d[0], d[1]) > 1e-3 else np.array([1.0, 0.0, 0.0])
+    n /= np.linalg.norm(n)
+    return n, np.cross([0.0, 0.0, 1.0], n)
+
+
+def choose_base(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, **kwargs) -> Placement:
+    """The best base pose for a TCP path (M, 4, 4) in the world: ``ranked_bases(...)[0]``."""
+    return ranked_bases(T_world_tcp, boxes, pin_model, **kwargs)[0]
+
+
+def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, *,
+                 grid: PlacementGrid = PlacementGrid(), front: np.ndarray | None = None,
+                 pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD, top_k: int = TOP_K) -> list[Placement]:
+    """The base poses that reach every pose of a TCP path (M, 4, 4) in the world frame, best first
+    (largest joint-limit margin of the coarse IK); at least one.
+
+    Args:
+        T_world_tcp: the whole path (pre-grasp, pull, retreat) as TCP poses.
+        boxes: obstacle boxes in the world (the base must stand clear of them).
+        pin_model: Pinocchio Panda (base frame).
+        grid: the candidate grid.
+        front: horizontal direction out of the target's front; from the first pose's approach if None.
+
+    Raises:
+        Unreachable: no candidate stands clear with every path point in reach, or none passes the coarse IK;
+            carries the best worst-pose error.
+    """
+    T_world_tcp = np.asarray(T_world_tcp, dtype=float)
+    n, lateral = front_frame(T_world_tcp) if front is None else (front, np.cross([0.0, 0.0, 1.0], front))
+    g = T_world_tcp[0][:3, 3]
+    pts = T_world_tcp[:, :3, 3]
+    wrist = pts - WRIST_BEHIND_TCP_M * T_world_tcp[:, :3, 2]
+    D, L = np.meshgrid(np.asarray(grid.distances_m, float), np.asarray(grid.laterals_m, float), indexing="ij")
+    D, L = D.ravel(), L.ravel()
+    xys = g[:2] + D[:, None] * n[:2] + L[:, None] * lateral[:2]  # (C, 2)
+    total = len(xys) * len(grid.yaws_rad) * len(grid.heights_m)
+    clear = np.ones(len(xys), bool)
+    for b in boxes:
+        clear &= b.footprint_distance(xys) >= BASE_RADIUS_M + BASE_CLEARANCE_M
+    u = pts[None, :, :2] - xys[:, None, :]
+    u /= np.maximum(np.linalg.norm(u, axis=2, keepdims=True), 1e-9)
+    a = T_world_tcp[:, :2, 2]
+    a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
+    facing = np.min(np.einsum("cmi,mi->cm", u, a), axis=1)  # cos(horizontal approach, base->TCP), worst pose
+    cands = []
+    for h in grid.heights_m:
+        shoulder = np.concatenate([xys, np.full((len(xys), 1), h + SHOULDER_BASE[2])], axis=1)
+        reach = np.linalg.norm(wrist[None, :, :] - shoulder[:, None, :], axis=2)  # (C, M)
+        in_reach = (reach.max(axis=1) <= REACH_MAX_M) & (reach.min(axis=1) >= REACH_MIN_M)
+        base_cost = (np.max(np.abs(reach - REACH_PREFERRED_M), axis=1) + 0.05 * np.abs(L)
+                     + FACING_WEIGHT * np.maximum(0.0, FACING_AWAY_COS - facing) + HEIGHT_COST_PER_M * h)
+        for c in np.flatnonzero(clear & in_reach):
+            yaw0 = np.arctan2(g[1] - xys[c, 1], g[0] - xys[c, 0])
+            for dyaw in grid.yaws_rad:
+                cands.append((float(base_cost[c] + 0.1 * abs(dyaw)), xys[c], yaw0 + dyaw, float(h)))
+    cands.sort(key=lambda c: c[0])
+    idx = np.unique(np.linspace(0, len(T_world_tcp) - 1, COARSE_POSES).round().astype(int))
+    best_fail = (np.inf, np.inf)
+    scored = []
+    for cost, xy, yaw, h in cands[:top_k]:
+        T_wb = base_pose(xy, yaw, h)
+        T_bw = np.linalg.inv(T_wb)
+        T_b = T_bw @ T_world_tcp[idx]
+        q, pe, re = coarse_ik(pin_model, T_b, seed_for(T_b[0]))
+        ok = bool(np.all(pe <= COARSE_TOL_FACTOR * pos_tol_m) and np.all(re <= COARSE_TOL_FACTOR * rot_tol_rad))
+        margin = limit_margin(q)
+        scored.append((ok, margin, T_wb, q, float(pe.max()), float(re.max())))
+        if ok and (margin >= GOOD_MARGIN_RAD or sum(x[0] for x in scored) >= ENOUGH_SUCCESSES):
+            break
+        if not ok and (pe.max() / pos_tol_m + re.max() / rot_tol_rad) < (best_fail[0] / pos_tol_m + best_fail[1] / rot_tol_rad):
+            best_fail = (float(pe.max()), float(re.max()))
+    good = [s for s in scored if s[0]]
+    if not good:
+        if not cands:
+            why = "no candidate base stands clear of the objects with every wrist point in reach"
+        else:
+            why = (f"coarse IK reached no path from {len(scored)} candidate bases (best worst-pose error "
+                   f"{best_fail[0] * 1e3:.0f} mm / {np.rad2deg(best_fail[1]):.1f} deg)")
+        raise Unreachable(
+            f"target unreachable: {why}; {total} grid poses, {len(cands)} clear and in reach",
+            best_pos_err_m=best_fail[0], best_rot_err_rad=best_fail[1], n_candidates=len(scored))
+    summary = [(s[0], s[1], s[4], s[5]) for s in scored]
+    return [Placement(T_wb, q[0], pe, re, margin, total, len(cands), len(scored), idx, q, scores=summary)
+            for ok, margin, T_wb, q, pe, re in sorted(good, key=lambda s: -s[1])]
+
+
+def posture_reference(placement: Placement, n_poses: int) -> np.ndarray:
+    """The coarse solutions linearly interpolated over the path's pose index: (n_poses, 7) [rad]."""
+    k = np.arange(n_poses)
+    return np.stack([np.interp(k, placement.sample_index, placement.q_samples[:, j]) for j in range(7)], axis=1)

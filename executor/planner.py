@@ -1,0 +1,352 @@
+"""The planner: ``plan_open(graph, "microwave")`` -> OpenPlan, a validated 1 kHz joint trajectory that opens the element.
+
+Pipeline (each stage timed): retrieve the element (executor.retrieve) -> its pull path as UMI
+tip poses (demonstrated for "memory"; from artisg.baselines.static_inference's articulation
+for "static"; straight back for "pull") wrapped with pre-grasp and retreat lines
+(executor.retarget) -> the base placement (executor.placement) -> mink IK along the TCP path
+(executor.ik) -> Pinocchio check (executor.pinocchio_check) -> timing: ruckig approach,
+pre-grasp line, grasp dwell, toppra pull, release dwell, retreat line (each line a ruckig move between
+its ends, or toppra along the IK'd line where the joint-space move would leave the line by more than
+PREGRASP_LINE_TOL_M / RETREAT_LINE_TOL_M) (executor.timing) -> validation of every limit
+(executor.validate). Reads only the graph.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from artisg.baselines.static_inference import describe_element, estimate_front, infer_articulation
+from artisg.errors import GraphError, InputError
+from artisg.features import TextEncoder
+from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
+from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
+from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
+from executor.joint_trajectory import JointTrajectory
+from executor.obstacles import obstacle_boxes
+from executor.pinocchio_check import PinocchioCheck, check_ik_solution
+from executor.placement import Placement, PlacementGrid, posture_reference, ranked_bases
+from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
+                               demonstrated_pull, path_from_articulation, pull_path, truncate_path)
+from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element
+from executor.timing import (MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
+                             time_path)
+from executor.validate import ValidationReport, validate_trajectory
+from robots.limits import FRANKA_LIMITS
+from robots.panda import Q_HOME, PandaPinocchio, load_pinocchio
+
+METHODS = tuple(METHOD_REQUIREMENT)
+PULL_DISTANCE_M = 0.30  # the "pull" baseline's straight pull [m]
+DWELL_S = 0.6  # grasp and release: the arm at rest while the gripper moves [s]
+APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
+CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
+# Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
+# line by more than this; then toppra times them along the IK'd line [m]. The pre-grasp slides the open
+# fingers (8 cm) around the handle: tighter.
+PREGRASP_LINE_TOL_M = 0.003
+RETREAT_LINE_TOL_M = 0.01
+# Generated (static) revolute paths open at most this far [rad]: a fixed-base arm follows a 90 deg door arc
+# from few placements, and the success criterion asks for 80 % of the demonstrated opening, not more.
+GENERATED_OPENING_CAP_RAD = 1.2
+# Fractions of the pull tried in turn when the whole opening is unreachable: success asks for 80 % of the
+# demonstrated opening, so 0.9 still leaves room for the execution's tracking losses.
+OPENING_FRACTIONS = (1.0, 0.9)
+FRONT_FIT_POINTS = 5000  # parent points the grasp frame's front-face fit uses (a stride subsample)
+IK_RESTARTS = 1  # extra seeds (perturbed with the rng) per base if the IK misses the path
+MAX_BASES_TRIED = 3  # the fine IK tries the best bases of the placement search in turn
+RESTART_NOISE_RAD = 0.15
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Tunable settings of plan_open (SI units)."""
+
+    pregrasp_m: float = PREGRASP_BACKOFF_M
+    retreat_m: float = RETREAT_BACKOFF_M
+    pull_distance_m: float = PULL_DISTANCE_M
+    generated_opening_cap_rad: float = GENERATED_OPENING_CAP_RAD
+    opening_fractions: tuple[float, ...] = OPENING_FRACTIONS
+    spacing_m: float = PATH_SPACING_M
+    dwell_s: float = DWELL_S
+    safety: float = SAFETY_FACTOR
+    max_tcp_speed_mps: float = MAX_TCP_SPEED_MPS
+    pos_tol_m: float = POS_TOL_M
+    rot_tol_rad: float = ROT_TOL_RAD
+    collision: bool = True
+    grid: PlacementGrid = field(default_factory=PlacementGrid)
+
+    def __post_init__(self):
+        for name in ("pregrasp_m", "retreat_m", "pull_distance_m", "spacing_m", "safety", "max_tcp_speed_mps",
+                     "pos_tol_m", "rot_tol_rad"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"planner setting {name} must be > 0, got {v!r}")
+        if not 0 < self.safety <= 1:
+            raise InputError(f"planner safety factor must be in (0, 1], got {self.safety}")
+        if not self.opening_fractions or any(not 0 < f <= 1 for f in self.opening_fractions):
+            raise InputError(f"opening fractions must be a non-empty sequence in (0, 1], got {self.opening_fractions!r}")
+
+
+@dataclass(frozen=True)
+class OpenPlan:
+    """A validated plan to open one element.
+
+    Attributes:
+        target: the query text.
+        element_id, object_id: the element and its parent.
+        method: "memory", "static" or "pull".
+        T_world_base: where the Panda's base stands, 4x4 (world = graph frame).
+        tip_path: the Cartesian segments as UMI tip poses in the world.
+        articulation: the articulation the path follows (the graph's, the static guess, or None for "pull").
+        expected_opening: how far the planned path opens the element [rad or m] (None if unknown); a
+            fraction (PlannerConfig.opening_fractions) of the whole when that was out of reach.
+        opening_fraction: the fraction of the pull path that was planned (1.0 = all of it).
+        q_path: IK joint configurations along tip_path's segments in order (shared boundary poses once), (M, 7).
+        trajectory: the validated 1 kHz JointTrajectory.
+        check: Pinocchio's check of q_path against the TCP targets.
+        retreat_line_dev_m: largest TCP distance of the timed retreat from the straight back-off line [m].
+        pregrasp_line_dev_m: the same for the pre-grasp line [m].
+        approach_clearance_m: smallest link-to-box distance along the approach move [m].
+        validation: the limit usage of the trajectory.
+        placement: the base search's figures.
+        retrieval: the retrieval's figures.
+        timings_s: planning compute per stage [s]: retrieve, retarget, place, ik, check, timing, validate, total.
+    """
+
+    target: str
+    element_id: str
+    object_id: str
+    method: str
+    T_world_base: np.ndarray
+    tip_path: TipPath
+    articulation: Articulation | None
+    expected_opening: float | None
+    opening_fraction: float
+    q_path: np.ndarray
+    trajectory: JointTrajectory
+    check: PinocchioCheck
+    retreat_line_dev_m: float
+    pregrasp_line_dev_m: float
+    approach_clearance_m: float
+    validation: ValidationReport
+    placement: Placement
+    retrieval: Retrieval
+    timings_s: dict
+
+
+@lru_cache(maxsize=1)
+def pinocchio_model() -> PandaPinocchio:
+    """The process's Pinocchio Panda (non-reentrant scratch data: one planner per thread)."""
+    return load_pinocchio()
+
+
+def _horizontal(v: np.ndarray) -> np.ndarray | None:
+    h = np.array([v[0], v[1], 0.0])
+    n = float(np.linalg.norm(h))
+    return None if n < 1e-9 else h / n
+
+
+def grasp_frame(graph: SceneGraph, el: ElementNode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(grasp point, approach direction, tip-y hint) for a generated path, world frame.
+
+    Grasp point = element centroid; approach = into the parent's front (static inference's
+    front-face normal, negated; without element points, the horizontal direction from the
+    element towards the parent's centroid); tip y along a horizontal bar, else up.
+    """
+    parent = graph.objects[el.parent_id]
+    c = el.centroid
+    up = np.array([0.0, 0.0, 1.0])
+    if len(el.points) and len(parent.points) >= 10:
+        stride = max(1, int(np.ceil(len(parent.points) / FRONT_FIT_POINTS)))  # the face normal needs few points
+        front = estimate_front(ObjectNode(parent.id, parent.label, points=parent.points[::stride]), el.points)
+        if describe_element(el.points, front).shape == "horizontal_bar":
+            up = front.right
+        return c, -front.normal, up
+    try:
+        toward = _horizontal(parent.centroid - c)
+    except GraphError:
+        toward = None
+    if toward is None:
+        raise PlanningError(f"element {el.id}: cannot tell which way its front faces (no points on it or its parent)")
+    return c, toward, up
+
+
+def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfig):
+    """The pull segment (tip poses), the articulation it follows, and the expected opening."""
+    if method == "memory":
+        art = el.articulation
+        return demonstrated_pull(el.trajectory, spacing_m=cfg.spacing_m), art, (None if art is None else art.range)
+    point, approach, up = grasp_frame(graph, el)
+    if method == "static":
+        art = infer_articulation(el, graph.objects[el.parent_id])
+        opening = min(art.range, cfg.generated_opening_cap_rad) if art.type == "revolute" else art.range
+        return path_from_articulation(art, point, approach, opening, up_hint=up, spacing_m=cfg.spacing_m), art, opening
+    return pull_path(point, approach, cfg.pull_distance_m, up_hint=up, spacing_m=cfg.spacing_m), None, cfg.pull_distance_m
+
+
+def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.ndarray, segments: list[tuple[str, slice]],
+              rng: np.random.Generator, cfg: PlannerConfig) -> IKTrack:
+    err: IKFailed | None = None
+    for attempt in range(IK_RESTARTS + 1):
+        q0 = q_seed if attempt == 0 else np.clip(q_seed + rng.normal(0.0, RESTART_NOISE_RAD, 7),
+                                                 FRANKA_LIMITS.q_min + 0.05, FRANKA_LIMITS.q_max - 0.05)
+        track = ik.track(q0, T_base_tcp, q_ref, key_poses=tuple(sl.stop - 1 for _, sl in segments))
+        try:
+            for name, sl in segments:
+                check_track(IKTrack(track.q[sl], track.pos_err_m[sl], track.rot_err_rad[sl], 0), name,
+                            cfg.pos_tol_m, cfg.rot_tol_rad)
+            return track
+        except IKFailed as e:
+            err = e
+    raise err
+
+
+def _line_deviation(pin_model: PandaPinocchio, seg: TimedSegment, T_base_start: np.ndarray,
+                    T_base_end: np.ndarray) -> float:
+    """Largest TCP distance [m] of a joint-space move from the segment between its end poses."""
+    a, b = T_base_start[:3, 3], T_base_end[:3, 3]
+    ab = b - a
+    L2 = max(float(ab @ ab), 1e-12)
+    worst = 0.0
+    for q in np.r_[seg.q[:: max(1, len(seg) // 40)], seg.q[-1:]]:
+        p = pin_model.tcp_pose(q)[:3, 3]
+        t = np.clip((p - a) @ ab / L2, 0.0, 1.0)
+        worst = max(worst, float(np.linalg.norm(p - (a + t * ab))))
+    return worst
+
+
+def _line_move(pin_model: PandaPinocchio, q_line: np.ndarray, T_base_line: np.ndarray, tol_m: float,
+               cfg: PlannerConfig) -> tuple[TimedSegment, float]:
+    """A straight Cartesian segment (IK'd configurations (K, 7) of poses (K, 4, 4)): a ruckig move between its
+    ends if the TCP stays within ``tol_m`` of the line, else toppra along the configurations. Returns it and
+    its largest TCP distance from the line [m]."""
+    seg = point_to_point(q_line[0], q_line[-1], safety=cfg.safety)
+    dev = _line_deviation(pin_model, seg, T_base_line[0], T_base_line[-1])
+    if dev > tol_m:
+        seg = time_path(q_line, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
+        dev = _line_deviation(pin_model, seg, T_base_line[0], T_base_line[-1])
+    return seg, dev
+
+
+def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start: np.ndarray | None = None,
+              rng: np.random.Generator | None = None, seed: int = 0, encoder: TextEncoder | None = None,
+              config: PlannerConfig | None = None) -> OpenPlan:
+    """Plan the Panda's motion to open the element ``target`` names.
+
+    Args:
+        graph: the embedded scene-graph memory (world frame, z up, floor at z = 0).
+        target: natural-language target, e.g. "microwave", "open the fridge", "the left cabinet door".
+        method: "memory" (the demonstrated path), "static" (the static-inference articulation) or "pull".
+        q_start: the arm's current joints [rad] (7,), at rest; Q_HOME if None. The plan starts there.
+        rng: randomness for IK restarts (perturbed seeds); ``np.random.default_rng(seed)`` if None.
+        seed: seed of the default rng.
+        encoder: the graph's text encoder (loaded by name from graph.meta if None).
+        config: planner settings.
+
+    Raises:
+        TargetNotFound, AmbiguousTarget: retrieval failed.
+        Unreachable: no base placement reaches the path.
+        IKFailed: the fine IK misses a pose by more than the tolerance.
+        CollisionError: the joint-space approach hits an obstacle box.
+        LimitViolation: the trajectory breaks a limit (it is never returned).
+        PlanningError: toppra or ruckig found no timing.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
+    cfg = config or PlannerConfig()
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    q_start = np.array(Q_HOME if q_start is None else q_start, dtype=float)
+    if q_start.shape != (7,) or not FRANKA_LIMITS.within_position_limits(q_start):
+        raise InputError(f"q_start must be 7 joint positions within the Franka limits, got {q_start.tolist()}")
+    pin_model = pinocchio_model()
+    timings: dict[str, float] = {}
+    t_all = t0 = time.perf_counter()
+
+    def lap(name: str) -> None:  # stages repeated for a shorter opening add up
+        nonlocal t0
+        t = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + t - t0
+        t0 = t
+
+    retrieval = retrieve_element(graph, target, method=method, encoder=encoder)
+    el = graph.elements[retrieval.element_id]
+    lap("retrieve")
+
+    pull_full, art, opening = _pull_tip(graph, el, method, cfg)
+    boxes = obstacle_boxes(graph)
+    pm = planning_model()
+    failure: Unreachable | IKFailed | None = None
+    for fraction in cfg.opening_fractions:
+        # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach.
+        tip = build_tip_path(truncate_path(pull_full, fraction), pregrasp_m=cfg.pregrasp_m,
+                             retreat_m=cfg.retreat_m, spacing_m=cfg.spacing_m)
+        na, npull, nr = len(tip.pregrasp), len(tip.pull), len(tip.retreat)
+        # Boundary poses are shared: the last pre-grasp pose is the first pull pose, and so on.
+        T_world_tcp = np.concatenate([tip.tcp("pregrasp"), tip.tcp("pull")[1:], tip.tcp("retreat")[1:]])
+        segments = [("pregrasp", slice(0, na)), ("pull", slice(na - 1, na - 1 + npull)),
+                    ("retreat", slice(na + npull - 2, na + npull - 2 + nr))]
+        lap("retarget")
+        try:
+            bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=cfg.grid, pos_tol_m=cfg.pos_tol_m,
+                                 rot_tol_rad=cfg.rot_tol_rad)
+        except Unreachable as e:
+            failure = e
+            lap("place")
+            continue
+        lap("place")
+        track = None
+        for placement in bases[:MAX_BASES_TRIED]:
+            T_world_base = placement.T_world_base
+            T_base_world = np.linalg.inv(T_world_base)
+            pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
+            ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
+            T_base_tcp = T_base_world @ T_world_tcp
+            q_ref = posture_reference(placement, len(T_base_tcp))
+            try:
+                track = _solve_ik(ik, q_ref, placement.q_seed, T_base_tcp, segments, rng, cfg)
+                break
+            except IKFailed as e:
+                failure = e
+        lap("ik")
+        if track is not None:
+            break
+    else:
+        raise failure
+    opening = None if opening is None else opening * fraction
+    q_path = track.q
+
+    check = check_ik_solution(pin_model, q_path, T_world_tcp, T_world_base)
+    check.raise_if_beyond("path", cfg.pos_tol_m, cfg.rot_tol_rad, q=q_path)
+    lap("check")
+
+    q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
+    approach = point_to_point(q_start, q_pre[0], safety=cfg.safety)
+    pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
+    pull = time_path(q_pull, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
+    retreat, dev = _line_move(pin_model, q_ret, T_base_tcp[segments[2][1]], RETREAT_LINE_TOL_M, cfg)
+    w_open, w_closed = tip.open_width_m, tip.closed_width_m
+    traj = assemble([
+        ("approach", approach, (w_open, w_open)),
+        ("pregrasp", pre, (w_open, w_open)),
+        ("grasp", dwell(q_pre[-1], cfg.dwell_s), (w_open, w_closed)),
+        ("pull", pull, (w_closed, w_closed)),
+        ("release", dwell(q_pull[-1], cfg.dwell_s), (w_closed, w_open)),
+        ("retreat", retreat, (w_open, w_open)),
+    ], T_world_base)
+    lap("timing")
+
+    clearance = np.inf
+    if boxes:
+        step = max(1, int(round(CLEARANCE_SAMPLE_S / traj.dt_s)))
+        clearance, link, obstacle = pm.clearance(np.r_[approach.q[::step], approach.q[-1:]])
+        if clearance < APPROACH_CLEARANCE_M:
+            raise CollisionError("approach", clearance, (link, obstacle))
+    validation = validate_trajectory(traj, pin_model, q_start=q_start)
+    lap("validate")
+    timings["total"] = time.perf_counter() - t_all
+    return OpenPlan(target, el.id, el.parent_id, method, T_world_base, tip, art, opening, float(fraction), q_path,
+                    traj, check,
+                    dev, pre_dev, float(clearance), validation, placement, retrieval, timings)

@@ -1,0 +1,96 @@
+"""Timing (toppra, ruckig) and the planning model's collision geometry, on small closed-form cases."""
+
+import numpy as np
+import pytest
+
+from executor.ik import planning_model
+from executor.obstacles import ObstacleBox, box_from_points
+from executor.planner import pinocchio_model
+from executor.timing import DT_S, assemble, dwell, point_to_point, time_path
+from executor.validate import validate_trajectory
+from robots.limits import FRANKA_LIMITS
+from robots.panda import Q_HOME
+
+SPEED_TOL = 1e-9
+TCP_SPEED_TOL = 0.02  # sampled TCP speed over the cap, as a fraction of it
+
+
+def test_point_to_point_is_jerk_limited_and_rests_at_both_ends():
+    q1 = Q_HOME + np.array([0.5, -0.3, 0.2, 0.4, -0.5, 0.3, 1.0])
+    seg = point_to_point(Q_HOME, q1)
+    np.testing.assert_allclose(seg.q[0], Q_HOME)
+    np.testing.assert_array_equal(seg.q[-1], q1)
+    assert np.abs(seg.qd[[0, -1]]).max() < SPEED_TOL
+    assert np.all(np.abs(seg.qd) <= FRANKA_LIMITS.dq_max + SPEED_TOL)
+    assert np.all(np.abs(np.diff(seg.qdd, axis=0)) / DT_S <= FRANKA_LIMITS.dddq_max * 1.001)
+    # Phase synchronisation: a straight line in joint space.
+    u = (seg.q - Q_HOME) / (q1 - Q_HOME)
+    assert np.ptp(u, axis=1).max() < 1e-6
+
+
+def test_time_path_holds_the_limits_and_the_tcp_speed_cap():
+    pin = pinocchio_model()
+    s = np.linspace(0.0, 1.0, 40)[:, None]
+    q = Q_HOME + s * np.array([0.6, 0.3, -0.2, 0.5, 0.3, -0.4, 0.8]) + 0.05 * np.sin(6 * s)
+    seg = time_path(q, pin, max_tcp_speed_mps=0.2)
+    np.testing.assert_allclose(seg.q[[0, -1]], q[[0, -1]])
+    assert np.abs(seg.qd[[0, -1]]).max() < SPEED_TOL
+    tcp = np.stack([pin.tcp_pose(x)[:3, 3] for x in seg.q[::5]])
+    speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / (5 * DT_S)
+    assert speed.max() <= 0.2 * (1 + TCP_SPEED_TOL)
+    traj = assemble([("pull", seg, (0.0, 0.0)), ("release", dwell(seg.q[-1], 0.2), (0.0, 0.08))], np.eye(4))
+    report = validate_trajectory(traj, pin, q_start=q[0])
+    assert max(report.ratios[k] for k in ("velocity", "acceleration", "torque")) <= 1.0
+
+
+def test_planning_model_sees_a_box_around_a_link():
+    pm = planning_model()
+    box = ObstacleBox("probe", np.eye(4), np.full(3, 0.05))
+    box.T_world_box[:3, 3] = pinocchio_model().tcp_pose(Q_HOME)[:3, 3] - [0.25, 0.0, 0.0]  # on the wrist
+    pm.set_obstacles([box])
+    d, link, name = pm.clearance(Q_HOME)
+    assert d < 0 and name == "probe" and link.startswith("panda_link")
+    pm.set_obstacles([])
+    assert pm.clearance(Q_HOME)[0] > 0.05  # only the floor is left, well below the arm
+
+
+def test_box_fit_is_oriented_and_conservative():
+    rng = np.random.default_rng(0)
+    yaw = 0.4
+    R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    local = rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.9], (3000, 3))
+    box = box_from_points("b", local @ R.T + [1.0, 2.0, 0.0], margin_m=0.0)
+    np.testing.assert_allclose(np.sort(box.half_extents_m[:2]), [0.2, 0.3], atol=0.01)
+    assert box.footprint_distance(np.array([[1.0, 2.0]]))[0] < 0
+    assert box.footprint_distance(np.array([[3.0, 2.0]]))[0] == pytest.approx(2.0 - 0.3 * np.cos(yaw) - 0.2 * np.sin(yaw), abs=0.05)
+
+
+def test_arm_torques_match_the_full_model():
+    import pinocchio as pin
+
+    from executor.timing import inverse_dynamics
+    from robots.panda import ARM_ARMATURE
+
+    P = pinocchio_model()
+    rng = np.random.default_rng(0)
+    inv_dyn = inverse_dynamics(P)
+    for _ in range(5):
+        q, v, a = Q_HOME + rng.normal(0, 0.3, 7), rng.normal(0, 1, 7), rng.normal(0, 5, 7)
+        full = pin.rnea(P.model, P.data, P.full_q(q), np.r_[v, 0, 0], np.r_[a, 0, 0])[:7] + ARM_ARMATURE * a
+        np.testing.assert_allclose(inv_dyn(q, v, a), full, atol=1e-9)
+
+
+def test_obstacle_boxes_take_their_orientation_in_the_planning_model():
+    import mujoco
+
+    pm = planning_model()
+    T = np.eye(4)
+    c, s = np.cos(0.7), np.sin(0.7)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = [1.0, 2.0, 0.5]
+    pm.set_obstacles([ObstacleBox("yawed", T, np.array([0.3, 0.2, 0.1]))])
+    mujoco.mj_kinematics(pm.model, pm.data)
+    g = pm.obstacle_geoms[0]
+    np.testing.assert_allclose(pm.data.geom_xmat[g].reshape(3, 3), T[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(pm.data.geom_xpos[g], T[:3, 3], atol=1e-12)
+    pm.set_obstacles([])
