@@ -23,7 +23,7 @@ from artisg.baselines.static_inference import describe_element, estimate_front, 
 from artisg.errors import GraphError, InputError
 from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
-from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
+from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import obstacle_boxes
@@ -31,8 +31,8 @@ from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
                                demonstrated_pull, path_from_articulation, pull_path, truncate_path)
-from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element
-from executor.timing import (MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
+from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
+from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
 from executor.validate import ValidationReport, validate_trajectory
 from robots.limits import FRANKA_LIMITS
@@ -40,8 +40,10 @@ from robots.panda import Q_HOME, PandaPinocchio, load_pinocchio
 
 METHODS = tuple(METHOD_REQUIREMENT)
 PULL_DISTANCE_M = 0.30  # the "pull" baseline's straight pull [m]
+MIN_GUESSED_RADIUS_M = 0.05  # a static guess whose hinge passes closer to the handle turns it at most this tightly
 DWELL_S = 0.6  # grasp and release: the arm at rest while the gripper moves [s]
 APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
+APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
 # line by more than this; then toppra times them along the IK'd line [m]. The pre-grasp slides the open
@@ -174,17 +176,43 @@ def grasp_frame(graph: SceneGraph, el: ElementNode) -> tuple[np.ndarray, np.ndar
     return c, toward, up
 
 
-def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfig):
-    """The pull segment (tip poses), the articulation it follows, and the expected opening."""
+def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfig, travel_m: float | None = None):
+    """The pull segment (tip poses), the articulation it follows, and the expected opening.
+
+    `travel_m`: how far the task asks the grasp point to travel [m] (arc length), for the
+    generated paths: "static" turns it into an angle with its guessed radius (or a distance),
+    "pull" pulls that far. None: the guessed range capped at generated_opening_cap_rad, and
+    PULL_DISTANCE_M.
+    """
     if method == "memory":
         art = el.articulation
         return demonstrated_pull(el.trajectory, spacing_m=cfg.spacing_m), art, (None if art is None else art.range)
     point, approach, up = grasp_frame(graph, el)
     if method == "static":
         art = infer_articulation(el, graph.objects[el.parent_id])
-        opening = min(art.range, cfg.generated_opening_cap_rad) if art.type == "revolute" else art.range
+        if art.type == "revolute":
+            if travel_m is not None:
+                r = np.asarray(point) - art.axis_point
+                radius = float(np.linalg.norm(r - art.axis_direction * (r @ art.axis_direction)))
+                opening = travel_m / max(radius, MIN_GUESSED_RADIUS_M)
+            else:
+                opening = min(art.range, cfg.generated_opening_cap_rad)
+        else:
+            opening = art.range if travel_m is None else travel_m
         return path_from_articulation(art, point, approach, opening, up_hint=up, spacing_m=cfg.spacing_m), art, opening
-    return pull_path(point, approach, cfg.pull_distance_m, up_hint=up, spacing_m=cfg.spacing_m), None, cfg.pull_distance_m
+    distance = cfg.pull_distance_m if travel_m is None else travel_m
+    return pull_path(point, approach, distance, up_hint=up, spacing_m=cfg.spacing_m), None, distance
+
+
+def _given_element(graph: SceneGraph, target: str, element_id: str, method: str) -> Retrieval:
+    """A Retrieval for an element chosen by id (not by text), checked for what `method` needs."""
+    if element_id not in graph.elements:
+        raise TargetNotFound(f"the graph has no element {element_id!r}", target=target)
+    el = graph.elements[element_id]
+    if not usable(el, graph, METHOD_REQUIREMENT[method]):
+        raise TargetNotFound(f"element {element_id} (of {graph.objects[el.parent_id].label!r}) lacks what method "
+                             f"{method!r} needs", target=target)
+    return Retrieval(target, element_id, el.parent_id, 1.0, 1.0, ((element_id, 1.0),))
 
 
 def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.ndarray, segments: list[tuple[str, slice]],
@@ -202,6 +230,48 @@ def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.
         except IKFailed as e:
             err = e
     raise err
+
+
+def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
+    step = max(1, int(round(CLEARANCE_SAMPLE_S / DT_S)))
+    return pm.clearance(np.r_[seg.q[::step], seg.q[-1:]])
+
+
+def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_goal: np.ndarray,
+              has_boxes: bool, cfg: PlannerConfig) -> tuple[TimedSegment, float]:
+    """The move from rest at `q_start` to the pre-grasp configuration `q_goal`, and its clearance [m].
+
+    First the jerk-limited joint-space move (ruckig). If it brings an arm link into an obstacle
+    box, the move is made in Cartesian space instead: a straight TCP line from the start pose to
+    the pre-grasp pose (slerped orientation), solved by the collision-aware mink IK (links keep
+    away from the boxes) with the posture blending from start to goal, and timed by toppra.
+
+    Raises:
+        CollisionError: the Cartesian approach still comes closer than APPROACH_CLEARANCE_M.
+    """
+    direct = point_to_point(q_start, q_goal, safety=cfg.safety)
+    if not has_boxes:
+        return direct, float("inf")
+    clearance, link, obstacle = _move_clearance(pm, direct)
+    if clearance >= APPROACH_CLEARANCE_M:
+        return direct, clearance
+    from scipy.spatial.transform import Rotation, Slerp
+
+    T0, T1 = pin_model.tcp_pose(q_start), pin_model.tcp_pose(q_goal)
+    n = max(2, int(np.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / APPROACH_SPACING_M)) + 1)
+    s = np.linspace(0.0, 1.0, n)
+    rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))(s).as_matrix()
+    poses = np.repeat(np.eye(4)[None], n, axis=0)
+    poses[:, :3, :3] = rot
+    poses[:, :3, 3] = T0[:3, 3] + s[:, None] * (T1[:3, 3] - T0[:3, 3])
+    posture = q_start + s[:, None] * (q_goal - q_start)
+    track = ik.track(q_start, poses, posture)
+    q_line = np.r_[q_start[None], track.q[1:-1], q_goal[None]]
+    seg = time_path(q_line, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
+    clearance2, link2, obstacle2 = _move_clearance(pm, seg)
+    if clearance2 < APPROACH_CLEARANCE_M:
+        raise CollisionError("approach", clearance2, (link2, obstacle2))
+    return seg, clearance2
 
 
 def _line_deviation(pin_model: PandaPinocchio, seg: TimedSegment, T_base_start: np.ndarray,
@@ -233,7 +303,8 @@ def _line_move(pin_model: PandaPinocchio, q_line: np.ndarray, T_base_line: np.nd
 
 def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start: np.ndarray | None = None,
               rng: np.random.Generator | None = None, seed: int = 0, encoder: TextEncoder | None = None,
-              config: PlannerConfig | None = None) -> OpenPlan:
+              config: PlannerConfig | None = None, element_id: str | None = None,
+              travel_m: float | None = None) -> OpenPlan:
     """Plan the Panda's motion to open the element ``target`` names.
 
     Args:
@@ -245,6 +316,9 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         seed: seed of the default rng.
         encoder: the graph's text encoder (loaded by name from graph.meta if None).
         config: planner settings.
+        element_id: plan for this element node instead of retrieving `target` (it must still
+            carry what the method needs: TargetNotFound otherwise).
+        travel_m: how far the task asks the grasp point to travel [m] (generated paths only).
 
     Raises:
         TargetNotFound, AmbiguousTarget: retrieval failed.
@@ -271,14 +345,17 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         timings[name] = timings.get(name, 0.0) + t - t0
         t0 = t
 
-    retrieval = retrieve_element(graph, target, method=method, encoder=encoder)
+    if element_id is None:
+        retrieval = retrieve_element(graph, target, method=method, encoder=encoder)
+    else:
+        retrieval = _given_element(graph, target, element_id, method)
     el = graph.elements[retrieval.element_id]
     lap("retrieve")
 
-    pull_full, art, opening = _pull_tip(graph, el, method, cfg)
+    pull_full, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
     boxes = obstacle_boxes(graph)
     pm = planning_model()
-    failure: Unreachable | IKFailed | None = None
+    failure: Unreachable | IKFailed | CollisionError | None = None
     for fraction in cfg.opening_fractions:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach.
         tip = build_tip_path(truncate_path(pull_full, fraction), pregrasp_m=cfg.pregrasp_m,
@@ -298,10 +375,19 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             continue
         lap("place")
         track = None
-        for placement in bases[:MAX_BASES_TRIED]:
+        tried = 0
+        for placement in bases:
+            if tried == MAX_BASES_TRIED:
+                break
             T_world_base = placement.T_world_base
             T_base_world = np.linalg.inv(T_world_base)
             pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
+            if boxes:  # the arm arrives at rest in q_start: a base that puts it inside furniture is no base
+                start_clearance, link, obstacle = pm.clearance(q_start[None])
+                if start_clearance < APPROACH_CLEARANCE_M:
+                    failure = CollisionError("start", start_clearance, (link, obstacle))
+                    continue
+            tried += 1
             ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
             T_base_tcp = T_base_world @ T_world_tcp
             q_ref = posture_reference(placement, len(T_base_tcp))
@@ -323,7 +409,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     lap("check")
 
     q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
-    approach = point_to_point(q_start, q_pre[0], safety=cfg.safety)
+    approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg)
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
     pull = time_path(q_pull, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
     retreat, dev = _line_move(pin_model, q_ret, T_base_tcp[segments[2][1]], RETREAT_LINE_TOL_M, cfg)
@@ -338,12 +424,6 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     ], T_world_base)
     lap("timing")
 
-    clearance = np.inf
-    if boxes:
-        step = max(1, int(round(CLEARANCE_SAMPLE_S / traj.dt_s)))
-        clearance, link, obstacle = pm.clearance(np.r_[approach.q[::step], approach.q[-1:]])
-        if clearance < APPROACH_CLEARANCE_M:
-            raise CollisionError("approach", clearance, (link, obstacle))
     validation = validate_trajectory(traj, pin_model, q_start=q_start)
     lap("validate")
     timings["total"] = time.perf_counter() - t_all

@@ -5,7 +5,7 @@ its parent object's, whichever is higher ("microwave" names the object; its door
 what opens it). Elements whose affordance is "open" (or unknown) are ranked; those within
 AMBIGUITY_MARGIN of the best are what the phrase names. Among them, the ones that carry what
 the method needs (a demonstrated trajectory for "memory", points for "static", a position for
-"pull") compete: one wins, several are AmbiguousTarget, none is TargetNotFound (the named
+"pull"; the last two only among elements the scan showed, not those a demonstration revealed) compete: one wins, several are AmbiguousTarget, none is TargetNotFound (the named
 element lacks what the method needs; a demonstrated element is so preferred to an
 undemonstrated one of the same object, and one known to open to one of unknown affordance). The
 winner must also match the query well enough
@@ -87,6 +87,8 @@ def usable(el: ElementNode, graph: SceneGraph, requirement: Requirement) -> bool
         return False
     if requirement == "trajectory":
         return el.trajectory is not None
+    if el.source != "seen":  # appearance-only methods know only what the scan showed, not what demos revealed
+        return False
     if requirement == "points":
         return len(el.points) > 0 and el.label in STATIC_LABELS
     try:

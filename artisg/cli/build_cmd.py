@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 SEGMENTERS = ("labels", "geometric")
@@ -30,6 +31,7 @@ def add_parser(verbs) -> None:
     build.add_argument("--encoder", default="minilm",
                        help="text encoder for the open-vocabulary node features: minilm (default), hashing, or none")
     build.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
+    add_record_options(build)
     build.set_defaults(run=_build)
 
 
@@ -53,10 +55,14 @@ def _build(args) -> int:
     from artisg.memory import save_graph
     from artisg.scan import load_scan
 
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.features import embed_graph, get_encoder
+    from artisg.recording.graph import record_graph
+    from artisg.recording.scan import record_scan
 
     encoder = None if args.encoder == "none" else get_encoder(args.encoder)  # fail on a bad name before the work
     scan = load_scan(args.scan)
+    run, recorder = open_run(args, "build")
     name = args.segmenter or ("labels" if scan.has_instances else "geometric")
     segmenter = LabelReadingSegmenter() if name == "labels" else GeometricSegmenter()
     graph = build_graph(scan, segmenter=segmenter, k=args.k, selection=args.selection,
@@ -65,12 +71,16 @@ def _build(args) -> int:
     if encoder is not None:
         embed_graph(graph, encoder)
     save_graph(graph, args.out)
+    record_scan(recorder, scan, images=False)  # camera path and fused cloud under the graph; images: the scan run
+    record_graph(recorder, graph, scan=scan)
     timing = graph.meta["timing_s"]
+    doc = {"graph": str(args.out), "scan": str(args.scan), "segmenter": name, "k": args.k,
+           "selection": args.selection, "seed": args.seed, "n_frames": len(scan),
+           "n_objects": len(graph.objects), "n_elements": len(graph.elements),
+           "timing_s": timing, **graph_document(graph)}
+    finish_run(run, doc, summary=f"{len(graph.objects)} objects, {len(graph.elements)} elements -> {args.out}")
     if args.json:
-        print_json({"graph": str(args.out), "scan": str(args.scan), "segmenter": name, "k": args.k,
-                    "selection": args.selection, "seed": args.seed, "n_frames": len(scan),
-                    "n_objects": len(graph.objects), "n_elements": len(graph.elements),
-                    "timing_s": timing, **graph_document(graph)})
+        print_json(doc)
     else:
         print(f"scene graph: {len(graph.objects)} objects, {len(graph.elements)} elements "
               f"(segmenter {name}, {args.selection} k={args.k})")

@@ -1,4 +1,4 @@
-"""``artisg eval``: benchmarks against simulator ground truth (graph: the paper's Tables I/II)."""
+"""``artisg eval``: benchmarks against simulator ground truth (graph: the paper's Tables I/II; tracking: Table III)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from artisg.errors import InputError
 # The paper's Table I/II figures (percent) for the row this build corresponds to.
 PAPER_ROWS = {
     "real-world, w.o. human": {"R": 55.8, "P": 41.0, "F1": 47.2, "R@1": 60.7, "R@5": 70.2},
+    "real-world, with human": {"R": 88.5, "P": 51.6, "F1": 65.2, "R@1": 79.8, "R@5": 89.3},
     "simulation": {"R": 78.6, "P": 70.4, "F1": 74.2, "R@1": 59.0, "R@5": 73.2},
 }
 
@@ -19,30 +20,72 @@ def add_parser(verbs) -> None:
     g.add_argument("--scenes", nargs="+", default=["kitchen", "pantry", "tabletop"], help="scene families")
     g.add_argument("--seeds", nargs="+", type=int, default=[0, 1], help="scene seeds (default 0 1)")
     g.add_argument("--variants", nargs="+", default=None,
-                   help="artisg (label segmenter, top-k), no_topk (random frames), geometric (label-free segmenter)")
+                   help="artisg (label segmenter, top-k), no_topk (random frames), geometric (label-free segmenter), "
+                        "human (artisg refined with one demonstration per articulated element; slow) "
+                        "(default: artisg no_topk geometric)")
     g.add_argument("--frames", type=int, default=120, help="frames per scan (default 120)")
     g.add_argument("--noise", default="default", help="sensor noise preset: default or none")
     g.add_argument("--k", type=int, default=5, help="top-k frames per object (default 5)")
     g.add_argument("--encoder", default="minilm", help="text encoder: minilm or hashing")
+    g.add_argument("--demo-fps", type=float, default=30.0,
+                   help="human variant: demonstration camera rate [Hz] (default 30; 15 renders in half the time)")
+    g.add_argument("--demo-open-s", type=float, default=None,
+                   help="human variant: opening duration of each demonstration [s] (default: seeded 2-4 s)")
+    g.add_argument("--work-dir", default=None,
+                   help="keep scans and demonstrations in this existing folder; demonstrations already there are "
+                        "reused (default: a temporary folder)")
     g.add_argument("--json", action="store_true", help="print one JSON document")
     g.set_defaults(run=_graph)
+    t = sub.add_parser("tracking", help="demonstrate, track and score seeded articulated elements (paper Table III)")
+    t.add_argument("--n", type=int, default=20, help="demonstrations per joint type and view (default 20)")
+    t.add_argument("--fault-n", type=int, default=10,
+                   help="of those, per joint type, also demonstrated with all three faults (default 10; 0 = none)")
+    t.add_argument("--views", nargs="+", default=["static", "dynamic"], help="static and/or dynamic")
+    t.add_argument("--methods", nargs="+", default=["artisg", "surface_flow"], help="artisg and/or surface_flow")
+    t.add_argument("--work-dir", metavar="DIR",
+                   help="keep the rendered demonstrations here and reuse them on the next run (default: a temp dir)")
+    t.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    t.add_argument("--json", action="store_true", help="print one JSON document")
+    t.set_defaults(run=_tracking)
 
 
 def _graph(args) -> int:
     from artisg.cli.main import print_json
-    from artisg.eval.graph_suite import VARIANTS, run_graph_suite
+    from artisg.eval.graph_suite import DEFAULT_VARIANTS, run_graph_suite
 
     if any(s < 0 for s in args.seeds):
         raise InputError(f"--seeds must be >= 0, got {args.seeds}")
     if args.frames < 2:
         raise InputError(f"--frames must be >= 2, got {args.frames}")
-    variants = args.variants or list(VARIANTS)
+    if not 1.0 <= args.demo_fps <= 120.0:
+        raise InputError(f"--demo-fps must be in 1..120 Hz, got {args.demo_fps}")
+    variants = args.variants or list(DEFAULT_VARIANTS)
     report = run_graph_suite(args.scenes, args.seeds, variants=variants, n_frames=args.frames, noise=args.noise,
-                             k=args.k, encoder=args.encoder, progress=not args.json)
+                             k=args.k, encoder=args.encoder, demo_fps=args.demo_fps, demo_open_s=args.demo_open_s,
+                             work_dir=args.work_dir, progress=not args.json)
     if args.json:
         print_json(report)
     else:
         print(graph_table(report))
+    return 0
+
+
+def _tracking(args) -> int:
+    from artisg.cli.main import print_json
+    from artisg.eval.tracking_suite import run_tracking_suite, tracking_table
+
+    if args.n < 1:
+        raise InputError(f"--n must be >= 1, got {args.n}")
+    if not 0 <= args.fault_n <= args.n:
+        raise InputError(f"--fault-n must be in 0..--n ({args.n}), got {args.fault_n}")
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    report = run_tracking_suite(args.n, n_fault_per_type=args.fault_n, methods=args.methods, views=args.views,
+                                work_dir=args.work_dir, workers=args.workers, progress=not args.json)
+    if args.json:
+        print_json(report)
+    else:
+        print(tracking_table(report))
     return 0
 
 

@@ -27,10 +27,13 @@ def print_json(document: dict) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from artisg.cli import build_cmd, demo_cmd, estimate_cmd, eval_cmd, graph_cmd, query_cmd, scan_cmd, scene_cmd, track_cmd
+    from artisg.cli import (build_cmd, demo_cmd, estimate_cmd, eval_cmd, graph_cmd, memory_cmd, open_cmd, query_cmd,
+                            refine_cmd, review_cmd, rollouts_cmd, scan_cmd, scene_cmd, track_cmd)
 
     parser = _Parser(prog="artisg", description=__doc__.split(":")[0] + ": functional scene graphs and a Franka executor.")
     parser.add_argument("--version", action="version", version=_version())
+    parser.add_argument("--no-record", action="store_true", help="write no run folder or recording to logs/")
+    parser.add_argument("--rerun-spawn", action="store_true", help="stream the recording to a Rerun viewer")
     verbs = parser.add_subparsers(dest="verb", metavar="COMMAND", parser_class=_Parser)
     verbs.required = True
     scene_cmd.add_parser(verbs)
@@ -41,7 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo_cmd.add_parser(verbs)
     track_cmd.add_parser(verbs)
     estimate_cmd.add_parser(verbs)
+    refine_cmd.add_parser(verbs)
+    memory_cmd.add_parser(verbs)
+    open_cmd.add_parser(verbs)
+    rollouts_cmd.add_parser(verbs)
     eval_cmd.add_parser(verbs)
+    review_cmd.add_parser(verbs)
     return parser
 
 
@@ -62,6 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("artisg: interrupted\n")
         return 130
+    finally:
+        from artisg.cli.run_record import close_runs
+
+        close_runs()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 # The scan's random streams are drawn from (SCAN_RNG_TAG, seed): the same --seed gives the same scene and scan,
@@ -34,6 +35,7 @@ def add_parser(verbs) -> None:
                       help="also write the true camera poses to this JSON file, outside the scan folder "
                            "(for evaluators)")
     scan.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
+    add_record_options(scan)
     scan.set_defaults(run=_scan)
 
 
@@ -51,19 +53,24 @@ def _scan(args) -> int:
 
     import numpy as np
 
+    from artisg.cli.run_record import finish_run, open_run
+    from artisg.recording.scan import record_scan
     from artisg.sim.scanner import scan_scene
     from artisg.sim.scene import build_scene
     from artisg.sim.sensor_noise import SensorNoise
 
     noise = SensorNoise.preset(args.noise)
     scene = build_scene(args.scene, seed=args.seed)
+    run, recorder = open_run(args, "scan")
     out = scan_scene(scene, args.out, n_frames=args.frames, noise=noise,
                      rng=np.random.default_rng([SCAN_RNG_TAG, args.seed]), with_instances=not args.no_instances,
                      progress=not args.json, truth_path=args.truth)
+    record_scan(recorder, out)
+    doc = {"scan": str(out), "frames": args.frames, "scene": args.scene, "seed": args.seed, "noise": args.noise}
+    if args.truth is not None:
+        doc["truth"] = str(args.truth)
+    finish_run(run, doc, summary=f"{args.frames} frames of {args.scene} (seed {args.seed}) -> {out}")
     if args.json:
-        doc = {"scan": str(out), "frames": args.frames, "scene": args.scene, "seed": args.seed, "noise": args.noise}
-        if args.truth is not None:
-            doc["truth"] = str(args.truth)
         print_json(doc)
     else:
         print(f"{args.scene} (seed {args.seed}): wrote {args.frames} frames to {out}"

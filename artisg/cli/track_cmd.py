@@ -6,6 +6,8 @@ import io
 
 import numpy as np
 
+from artisg.cli.run_record import add_record_options
+
 TRACK_COLUMNS = "x y z qx qy qz qw t quality"
 
 
@@ -23,6 +25,7 @@ def add_parser(verbs) -> None:
                    help="ArUco corner refinement: edges (default: edge-line fit), apriltag, subpix, contour, none")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_record_options(p)
     p.set_defaults(run=_track)
 
 
@@ -39,12 +42,15 @@ def _track(args) -> int:
     from artisg.atomic import atomic_write_bytes
     from artisg.cli.estimate_cmd import estimate_document
     from artisg.cli.main import print_json
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.demo import load_demo
     from artisg.errors import ArtisgError
+    from artisg.recording.tracking import record_tracking
     from artisg.tracking import TrackOptions, track_demo
 
     options = TrackOptions(refinement=args.refinement, smooth=not args.no_smooth)
     demo = load_demo(args.demo)
+    run, recorder = open_run(args, "track")
     T_world_anchor = None
     if args.graph:
         from artisg.memory import load_graph
@@ -63,6 +69,7 @@ def _track(args) -> int:
         articulation = estimate_document(estimate_from_trajectory(grasped))
     except ArtisgError as exc:  # a track that does not move is an outcome, not a failed command
         problem = str(exc)
+    record_tracking(recorder, demo, result, articulation=articulation)
     doc = {
         "n_frames": len(result.status),
         "n_measured": result.count("measured"),
@@ -76,6 +83,9 @@ def _track(args) -> int:
     }
     if problem:
         doc["articulation_error"] = problem
+    finish_run(run, doc, summary=f"{doc['n_measured']}/{doc['n_frames']} frames measured; "
+                                 + (f"{articulation['type']} range {articulation['range']:.3f}" if articulation
+                                    else "no articulation"))
     if args.json:
         print_json(doc)
         return 0

@@ -1,7 +1,9 @@
-"""The scene-graph benchmark of the paper's Tables I/II: scan, build and score seeded scenes, with ablations."""
+"""The scene-graph benchmark of the paper's Tables I/II: scan, build and score seeded scenes, with ablations
+and the "with human" row (the static build refined with one demonstration per articulated element)."""
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 from dataclasses import dataclass
@@ -20,18 +22,25 @@ from artisg.graph.segmenter import GeometricSegmenter, LabelReadingSegmenter
 from artisg.query import query_graph
 from artisg.query.query_set import NodeDescription, Query, generate_query_set
 from artisg.scan import load_scan
+from artisg.sim.demonstrator import DEFAULT_FPS, articulated_elements
 from artisg.sim.ground_truth import SceneTruth
+from artisg.sim.memory_builder import record_demonstrations, refine_with_demos
 from artisg.sim.scanner import scan_scene
 from artisg.sim.scene import build_scene
 from artisg.sim.sensor_noise import SensorNoise
 from artisg.sim.sim_scene import SimScene
 
-# Ablations of Table I: name -> (segmenter, frame selection).
+# Ablations of Table I: name -> (segmenter, frame selection) of the static build.
 VARIANTS: dict[str, tuple[str, str]] = {
     "artisg": ("labels", "topk"),
     "no_topk": ("labels", "random"),
     "geometric": ("geometric", "topk"),
+    "human": ("labels", "topk"),
 }
+# Variants whose static build is refined with one demonstration per articulated element (paper IV-C).
+HUMAN_VARIANTS = ("human",)
+# What runs when no variant is named: the static rows (demonstrations take ~15-40 s each).
+DEFAULT_VARIANTS = ("artisg", "no_topk", "geometric")
 DEFAULT_SCENES = ("kitchen", "pantry", "tabletop")
 QUERIES_PER_NODE = 3
 TOP_N = 5
@@ -54,6 +63,8 @@ class SuiteSettings:
     encoder: str
     element_voxel_m: float = EVAL_VOXEL_M
     object_tolerance_m: float = OBJECT_TOLERANCE_M
+    demo_fps: float = DEFAULT_FPS
+    demo_open_s: float | None = None
 
 
 def element_action(scene: SimScene, truth: SceneTruth, element_id: str) -> str | None:
@@ -127,9 +138,32 @@ def _prf(matched: int, n_true: int, n_pred: int) -> dict:
             "matched": matched, "n_true": n_true, "n_pred": n_pred}
 
 
+def _demo_folder(scene_name: str, seed: int, fps: float, open_s: float | None) -> str:
+    return f"{scene_name}-{seed}-demos-{fps:g}fps" + ("" if open_s is None else f"-{open_s:g}s")
+
+
+def _with_human(scene: SimScene, graph, demo_root: Path, seed: int, noise: str, fps: float, open_s: float | None,
+                encoder, progress: bool):
+    """The static graph refined with one demonstration per articulated element; and what refinement did."""
+    t0 = time.perf_counter()
+    # Demonstrations depend on the scene, seed, rate and duration only (the folder name): reused when there.
+    folders = record_demonstrations(scene, demo_root, articulated_elements(scene), seed=seed,
+                                    noise=SensorNoise.preset(noise), fps=fps, open_duration_s=open_s, reuse=True,
+                                    progress=progress)
+    demo_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    refined, decisions, demos = refine_with_demos(graph, folders, encoder=encoder)
+    info = {"demo_s": demo_s, "track_refine_s": time.perf_counter() - t0,
+            "n_demos": len(folders), "n_frames": sum(d["n_frames"] for d in demos),
+            "decisions": [{**d.as_dict(), "demo": Path(d.demo).name} for d in decisions]}
+    return refined, info
+
+
 def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int] = (0,), *,
-                    variants: Sequence[str] = tuple(VARIANTS), n_frames: int = 120, noise: str = "default",
-                    k: int = 5, encoder: str = "minilm", progress: bool = True) -> dict:
+                    variants: Sequence[str] = DEFAULT_VARIANTS, n_frames: int = 120, noise: str = "default",
+                    k: int = 5, encoder: str = "minilm", demo_fps: float = DEFAULT_FPS,
+                    demo_open_s: float | None = None, work_dir: str | Path | None = None,
+                    progress: bool = True) -> dict:
     """Scan, build and evaluate every (scene, seed) with every variant; return the report (docs/cli.md keys).
 
     Counting: element recall/precision/F1 at IoU > 0 on EVAL_VOXEL_M voxels, summed over all
@@ -137,6 +171,13 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
     ``elements`` also counts inconspicuous ones (never visible: the static build is not
     expected to find them). Queries: R@1/R@5 over QUERIES_PER_NODE generated phrasings per
     true node, a hit when a top-k node is matched to an accepted true node.
+
+    Variant "human": the "artisg" build refined (artisg.memory.refine) with one demonstration
+    of every articulated element, rendered at `demo_fps` with an opening of `demo_open_s`
+    seconds (seeded 2-4 s if None), registration "shared"; tracked, estimated and refined
+    from the rendered folders only. With `work_dir` the scans and demonstrations are kept
+    there (default: a temporary folder), and demonstration folders already there for the
+    same scene, seed, rate and duration are reused.
     """
     for v in variants:
         if v not in VARIANTS:
@@ -145,11 +186,14 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
         raise InputError("need at least one scene and one seed")
     text_encoder = get_encoder(encoder)
     settings = SuiteSettings(tuple(scenes), tuple(int(s) for s in seeds), tuple(variants), int(n_frames), noise, int(k),
-                             text_encoder.name)
+                             text_encoder.name, demo_fps=float(demo_fps), demo_open_s=demo_open_s)
     totals = {v: {"vis": [0, 0, 0], "all": [0, 0, 0], "q1": [], "q5": [], "obj": [0, 0, 0], "build_s": 0.0}
               for v in variants}
     cases = []
-    with tempfile.TemporaryDirectory(prefix="artisg-eval-") as tmp:
+    if work_dir is not None and not Path(work_dir).is_dir():
+        raise InputError(f"work folder {work_dir} does not exist")
+    with contextlib.nullcontext(str(work_dir)) if work_dir is not None else \
+            tempfile.TemporaryDirectory(prefix="artisg-eval-") as tmp:
         for scene_name in scenes:
             for seed in settings.seeds:
                 scene = build_scene(scene_name, seed)
@@ -161,14 +205,21 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
                 hidden = hidden_element_points(scene)
                 queries = query_set_for(scene, truth_pts, np.random.default_rng(seed))
                 case = {"scene": scene_name, "seed": seed, "variants": {}}
+                builds: dict[tuple[str, str], tuple] = {}
                 for v in variants:
                     seg_name, selection = VARIANTS[v]
-                    segmenter = LabelReadingSegmenter() if seg_name == "labels" else GeometricSegmenter()
-                    t0 = time.perf_counter()
-                    graph = build_graph(scan, segmenter=segmenter, k=k, selection=selection,
-                                        rng=np.random.default_rng(seed), progress=progress)
-                    build_s = time.perf_counter() - t0
-                    embed_graph(graph, text_encoder)
+                    if (seg_name, selection) not in builds:  # "human" refines the "artisg" build: build once
+                        segmenter = LabelReadingSegmenter() if seg_name == "labels" else GeometricSegmenter()
+                        t0 = time.perf_counter()
+                        graph = build_graph(scan, segmenter=segmenter, k=k, selection=selection,
+                                            rng=np.random.default_rng(seed), progress=progress)
+                        builds[(seg_name, selection)] = (graph, time.perf_counter() - t0)
+                        embed_graph(graph, text_encoder)
+                    graph, build_s = builds[(seg_name, selection)]
+                    refine_info = None
+                    if v in HUMAN_VARIANTS:
+                        graph, refine_info = _with_human(scene, graph, Path(tmp) / _demo_folder(scene_name, seed, demo_fps, demo_open_s),
+                                                         seed, noise, demo_fps, demo_open_s, text_encoder, progress)
                     ev = evaluate_graph(graph, truth_pts)
                     hidden_matches = _match_hidden(graph, hidden, set(ev.element_matches))
                     to_true = {**ev.object_matches, **ev.element_matches, **hidden_matches}
@@ -193,7 +244,10 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
                                     "n": len(queries)},
                         "missed": list(ev.missed), "false_positives": list(ev.false_positives),
                         "per_label_recall": ev.per_label_recall, "build_s": build_s,
+                        "hidden_found": sorted(hidden_matches.values()),
                     }
+                    if refine_info is not None:
+                        case["variants"][v]["refine"] = refine_info
                 cases.append(case)
     n_queries = sum(len(c["variants"][variants[0]]["queries"]) and c["variants"][variants[0]]["queries"]["n"]
                     for c in cases)

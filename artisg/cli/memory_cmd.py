@@ -1,0 +1,80 @@
+"""``artisg memory``: the one-shot memory of a simulated scene: scan, build, demonstrate, track, estimate, refine, save."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from artisg.errors import InputError
+
+# Mirrors of artisg.sim.memory_builder / demonstrator constants, so that building the parser imports no renderer.
+DEFAULT_FRAMES = 160
+DEFAULT_DEMO_FPS = 30.0
+MAX_DEMO_FPS = 120.0
+REGISTRATIONS = ("shared", "anchor")
+
+
+def add_parser(verbs) -> None:
+    p = verbs.add_parser(
+        "memory", help="build a scene's memory in one go: scan, graph, one demonstration per element, refine",
+        description="Scan SCENE, build its functional scene graph, demonstrate each selected articulated element "
+                    "once with the tracked gripper, track the demonstrations, estimate their joints and refine "
+                    "the graph with them (docs/refine.md); write the memory file.")
+    p.add_argument("scene", help="a built-in scene name (see 'artisg scene list') or a user MJCF file")
+    p.add_argument("--seed", type=int, default=0, help="scene, scan and demonstration seed (default 0)")
+    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help=f"scan frames (default {DEFAULT_FRAMES})")
+    p.add_argument("--elements", nargs="+", default=["articulated"], metavar="SEL",
+                   help="which elements to demonstrate: 'articulated' or 'all' (every element that opens; the "
+                        "default), or element ids / labels / object ids / object labels")
+    p.add_argument("--out", type=Path, required=True, help="memory file (.npz) to write; written atomically")
+    p.add_argument("--work-dir", type=Path, default=None,
+                   help="keep the scan and demonstration folders here (default: a temporary folder, removed)")
+    p.add_argument("--demo-fps", type=float, default=DEFAULT_DEMO_FPS,
+                   help=f"demonstration camera rate [Hz] (default {DEFAULT_DEMO_FPS:g}; lower renders faster)")
+    p.add_argument("--registration", choices=REGISTRATIONS, default="shared",
+                   help="'shared': demos in the scan's SLAM frame; 'anchor': registered by the wall marker")
+    p.add_argument("--encoder", default="minilm", help="text encoder: minilm (default), hashing, or none")
+    p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
+    p.set_defaults(run=_memory)
+
+
+def _memory(args) -> int:
+    from artisg.cli.main import print_json
+
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if args.frames < 2:
+        raise InputError(f"--frames must be >= 2, got {args.frames}")
+    if not 1.0 <= args.demo_fps <= MAX_DEMO_FPS:
+        raise InputError(f"--demo-fps must be in 1..{MAX_DEMO_FPS:g} Hz, got {args.demo_fps}")
+    if not args.out.parent.is_dir():
+        raise InputError(f"--out folder {args.out.parent} does not exist")
+    if args.out.is_dir():
+        raise InputError(f"--out {args.out} is a folder; give a file path such as graph.npz")
+
+    from artisg.cli.graph_cmd import graph_document
+    from artisg.memory import save_graph
+    from artisg.sim.memory_builder import build_memory
+    from artisg.sim.scene import build_scene
+
+    scene = build_scene(args.scene, seed=args.seed)
+    result = build_memory(scene, seed=args.seed, n_frames=args.frames, elements=args.elements,
+                          work_dir=args.work_dir, encoder=None if args.encoder == "none" else args.encoder,
+                          registration=args.registration, demo_fps=args.demo_fps, progress=not args.json)
+    save_graph(result.graph, args.out)
+    if args.json:
+        print_json({"graph": str(args.out), "scene": args.scene, "seed": args.seed, "frames": args.frames,
+                    "work_dir": None if result.work_dir is None else str(result.work_dir),
+                    "timings_s": {k: round(v, 2) for k, v in result.timings_s.items()},
+                    "demos": list(result.demos), "decisions": [d.as_dict() for d in result.decisions],
+                    **graph_document(result.graph)})
+        return 0
+    from artisg.cli.refine_cmd import decision_text
+
+    for demo, d in zip(result.demos, result.decisions):
+        print(f"{demo['element']}: " + decision_text(d, result.graph).split(": ", 1)[1])
+    g = result.graph
+    n_int = sum(e.source == "interaction" for e in g.elements.values())
+    print(f"wrote {args.out}: {len(g.objects)} objects, {len(g.elements)} elements ({n_int} discovered by "
+          f"interaction) in {sum(result.timings_s.values()):.0f} s"
+          + ("" if result.work_dir is None else f"; folders in {result.work_dir}"))
+    return 0

@@ -1,0 +1,159 @@
+"""One `open` run scored against the simulator: plan from the graph, execute on the simulated Franka, measure.
+
+The planner and the executor read only the graph and the robot's proprioception. This
+module is the evaluator: it places the simulated Franka where the plan says, runs the
+trajectory, and reads the articulated joint's opening from the simulator (ground truth).
+
+Success: the joint reached at least SUCCESS_FRACTION of the target opening, the opening the
+memory's demonstration showed (the element's articulation range in the graph) — the same
+target for every method of a case; without a demonstrated range, TARGET_FRACTION_OF_RANGE
+of the joint's range.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from artisg.errors import ArtisgError, InputError
+from artisg.memory import SceneGraph
+from artisg.sim.ground_truth import ElementTruth, JointTruth
+from artisg.sim.sim_scene import SimScene
+
+SUCCESS_FRACTION = 0.8
+TARGET_FRACTION_OF_RANGE = 0.7  # target opening when the graph holds no demonstrated range
+MATCH_DISTANCE_M = 0.15  # a graph element farther than this from every true element is matched to none
+
+
+@dataclass
+class OpenResult:
+    """The outcome of one `open` (the CLI's --json document is `as_dict()`).
+
+    Attributes:
+        success: the joint reached SUCCESS_FRACTION of `opening_target`.
+        target: the query text.
+        method: "memory", "static" or "pull".
+        element_id: the graph element the planner chose (None if planning failed before retrieval).
+        joint: the true joint the evaluator measured (None if no true element matches).
+        opening: reached opening [m or rad] (from the closed rest value), NaN if not executed.
+        opening_target: the opening asked for [m or rad].
+        opening_fraction: opening / opening_target.
+        peak_force_n: largest external hand force during execution [N].
+        reason: None on success, else why not ("planning: IKFailed: ...", "contact_force", "opened too little").
+        timings_s: planning stages, "plan", "execute_wall", "execute_sim" [s].
+        real_time_factor: simulated seconds per wall second during execution.
+    """
+
+    success: bool
+    target: str
+    method: str
+    element_id: str | None = None
+    joint: str | None = None
+    opening: float = math.nan
+    opening_target: float = math.nan
+    opening_fraction: float = math.nan
+    peak_force_n: float = math.nan
+    reason: str | None = None
+    timings_s: dict = field(default_factory=dict)
+    real_time_factor: float = math.nan
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                d[k] = None
+        d["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
+        return d
+
+
+def grasp_travel_m(element: ElementTruth, joint: JointTruth, opening: float) -> float:
+    """How far the grasp point travels [m] when `joint` opens by `opening` [rad or m] (arc length)."""
+    if joint.type == "prismatic":
+        return float(opening)
+    r = np.asarray(element.grasp_point_world) - joint.point_world
+    radius = float(np.linalg.norm(r - joint.direction_world * (r @ joint.direction_world)))
+    return float(opening) * radius
+
+
+def match_element(scene: SimScene, point_world: np.ndarray) -> tuple[ElementTruth, JointTruth] | None:
+    """The true articulated element nearest to `point_world` (within MATCH_DISTANCE_M) and its joint."""
+    best, best_d = None, MATCH_DISTANCE_M
+    for obj in scene.truth.objects:
+        joints = {j.name: j for j in obj.joints}
+        for e in obj.elements:
+            if e.joint not in joints:
+                continue
+            d = float(np.linalg.norm(np.asarray(e.grasp_point_world) - point_world))
+            if d < best_d:
+                best, best_d = (e, joints[e.joint]), d
+    return best
+
+
+def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "memory", seed: int = 0,
+             intended_element: ElementTruth | None = None, opening_target: float | None = None,
+             element_id: str | None = None, travel_m: float | None = None, progress: bool = False) -> OpenResult:
+    """Plan `target` from `graph`, execute it in `scene` on a simulated Franka, and score it.
+
+    Args:
+        intended_element: the true element a rollout case asks for; None = whatever the
+            planner retrieved (matched to the truth by position).
+        opening_target: the opening that counts as the task [m or rad]; None = the graph
+            element's demonstrated range (or TARGET_FRACTION_OF_RANGE of the joint range).
+        element_id, travel_m: passed to executor.planner.plan_open (plan for this graph element
+            instead of retrieving the text; how far a generated path moves the grasp point [m]).
+    """
+    from executor.execute import execute
+    from executor.planner import plan_open
+
+    from artisg.sim.franka_world import FrankaSimWorld
+
+    result = OpenResult(False, target, method)
+    t0 = time.perf_counter()
+    try:
+        plan = plan_open(graph, target, method=method, seed=seed, element_id=element_id, travel_m=travel_m)
+    except ArtisgError as exc:
+        result.timings_s["plan"] = time.perf_counter() - t0
+        result.reason = f"planning: {type(exc).__name__}: {exc}"
+        if isinstance(exc, InputError):
+            raise
+        return result
+    result.timings_s.update({f"plan_{k}": v for k, v in plan.timings_s.items()})
+    result.timings_s["plan"] = time.perf_counter() - t0
+    result.element_id = plan.element_id
+    element = graph.elements[plan.element_id]
+    if intended_element is not None:
+        joints = {j.name: j for o in scene.truth.objects for j in o.joints}
+        match = (intended_element, joints[intended_element.joint])
+    else:
+        match = match_element(scene, element.centroid)
+    if match is None:
+        result.reason = f"the chosen element {plan.element_id} is no articulated element of the scene"
+        return result
+    truth_el, joint = match
+    result.joint = joint.name
+    if opening_target is None:
+        art = element.articulation
+        if art is not None and art.range > 0 and art.type == joint.type:
+            opening_target = art.range
+        else:
+            opening_target = TARGET_FRACTION_OF_RANGE * abs(joint.range[1] - joint.range[0])
+    result.opening_target = float(opening_target)
+    world = FrankaSimWorld(scene, plan.T_world_base, q_start=plan.trajectory.q[0])
+    closed = world.joint_position(joint.name)
+    report = execute(plan.trajectory, world, progress=progress)
+    opened = max(0.0, world.joint_position(joint.name) - closed)  # joints open with increasing value
+    result.opening = float(opened)
+    result.opening_fraction = float(opened / result.opening_target) if result.opening_target > 0 else math.nan
+    result.peak_force_n = float(report.peak_force_n)
+    result.timings_s["execute_wall"] = float(report.wall_time_s)
+    result.timings_s["execute_sim"] = float(report.sim_time_s)
+    result.real_time_factor = float(report.sim_time_s / max(report.wall_time_s, 1e-9))
+    result.success = bool(report.completed and result.opening_fraction >= SUCCESS_FRACTION)
+    if not report.completed:
+        result.reason = f"execution: {report.reason}: {report.detail}"
+    elif not result.success:
+        result.reason = f"opened {100 * result.opening_fraction:.0f} % of the target (needs {100 * SUCCESS_FRACTION:.0f} %)"
+    return result

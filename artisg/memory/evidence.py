@@ -1,0 +1,52 @@
+"""From a demonstration folder to the evidence refinement reads: track the tip, keep the grasped part, estimate the joint."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from artisg.articulation import estimate_from_trajectory
+from artisg.demo import Demonstration
+from artisg.errors import ArtisgError
+from artisg.memory.refine import DemonstrationEvidence
+from artisg.tracking import TrackOptions, track_demo
+
+
+@dataclass(frozen=True)
+class TrackedEvidence:
+    """A demonstration's evidence and how it was obtained.
+
+    Attributes:
+        evidence: the grasped trajectory (the tracker's world frame) and the estimated joint.
+        n_frames, n_measured: frames in the demo and frames with a sphere measurement.
+        estimate_error: why no joint was estimated (e.g. the track does not move), else None.
+    """
+
+    evidence: DemonstrationEvidence
+    n_frames: int
+    n_measured: int
+    estimate_error: str | None = None
+
+
+def evidence_from_demo(demo: Demonstration, *, name: str | None = None, options: TrackOptions | None = None,
+                       progress: bool = False) -> TrackedEvidence:
+    """Track ``demo`` (artisg.tracking.track_demo), take its grasped trajectory and estimate its joint.
+
+    The trajectory is in the frame track_demo returns (the scan/world frame for a demo that
+    shares the scan's SLAM frame or is registered by the tracker). A failed estimate is an
+    outcome: the evidence then has no articulation and ``estimate_error`` says why.
+
+    Raises:
+        TrackingError: the sphere is never seen, or fewer than 2 grasped frames.
+    """
+    result = track_demo(demo, options=options, progress=progress)
+    trajectory = result.grasped_trajectory()
+    articulation, problem = None, None
+    try:
+        articulation = estimate_from_trajectory(trajectory).to_articulation()
+    except ArtisgError as exc:
+        problem = str(exc)
+    evidence = DemonstrationEvidence(trajectory, articulation, name if name is not None else str(demo.root))
+    return TrackedEvidence(evidence, len(result.status), result.count("measured"), problem)
+
+
+__all__ = ["TrackedEvidence", "evidence_from_demo"]

@@ -1,0 +1,156 @@
+"""Demonstration tracking recording: head-camera images with the sphere's markers, raw vs filtered tip, quality.
+
+Entities (on the `frame` timeline unless static):
+    world/demo/camera                   Transform3D: the head camera (registered to the world) per frame
+    world/demo/camera/image             Pinhole, static; colour (JPEG, 1/IMAGE_DOWNSAMPLE size), every
+                                        IMAGE_STRIDE-th frame
+    world/demo/camera/image/markers     LineStrips2D: outlines of the sphere markers facing the camera, reprojected
+                                        with the frame's raw PnP pose (TrackResult keeps no detected corners)
+    world/demo/camera/image/corners     Points2D: their corners
+    world/demo/tip/raw                  Points3D: the raw PnP tip position (frames with a pose)
+    world/demo/tip/filtered             Points3D: the filtered tip position; quality-coloured
+    world/demo/path/raw, .../filtered   the whole raw (Points3D) and filtered (LineStrips3D) tracks, static
+    world/demo/axis                     Arrows3D: the fitted articulation axis, static (when given)
+    tracking/reprojection_rms_px, tracking/quality, tracking/n_markers, tracking/mahalanobis2, tracking/grasped
+                                        Scalars
+    tracking/status                     TextLog at each change of measured / rejected / predicted
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from artisg.recording.palette import FILTERED_COLOR, JOINT_TYPE_COLORS, RAW_COLOR
+from artisg.recording.recorder import FRAME, Recorder
+
+IMAGE_DOWNSAMPLE = 2
+IMAGE_STRIDE = 2  # images of every 2nd frame: decoding one costs ~half a frame's tracking
+JPEG_QUALITY = 80
+AXIS_LENGTH_M = 0.3
+MARKER_COLOR = (0, 255, 0)
+
+
+def _pose_matrix(row: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = row[:3]
+    T[:3, :3] = Rotation.from_quat(row[3:7]).as_matrix()  # xyzw
+    return T
+
+
+def _marker_outlines(layout, T_cam_sphere: np.ndarray, K: np.ndarray, f: int) -> np.ndarray:
+    """Pixel corners (M, 4, 2) in the 1/f image of the layout's markers facing the camera."""
+    R, t = T_cam_sphere[:3, :3], T_cam_sphere[:3, 3]
+    corners = np.asarray(layout.corners_sphere) @ R.T + t  # (N, 4, 3) camera frame
+    normals = np.asarray(layout.normals_sphere) @ R.T
+    centres = corners.mean(axis=1)
+    facing = (np.einsum("ij,ij->i", normals, -centres) > 0) & np.all(corners[:, :, 2] > 0, axis=1)
+    c = corners[facing]
+    if len(c) == 0:
+        return np.zeros((0, 4, 2))
+    px = c[:, :, :2] / c[:, :, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    return (px + 0.5) / f - 0.5
+
+
+def _axis_of(articulation):
+    """(type, point, direction, range) from an Articulation/ArticulationEstimate or estimate_document dict."""
+    if isinstance(articulation, dict):
+        return (articulation["type"], np.asarray(articulation["axis"]["point"], float),
+                np.asarray(articulation["axis"]["direction"], float), float(articulation.get("range", 0.0)))
+    return (articulation.type, np.asarray(articulation.axis_point, float),
+            np.asarray(articulation.axis_direction, float), float(articulation.range))
+
+
+def record_tracking(recorder: Recorder, demo, result, *, articulation=None, image_stride: int = IMAGE_STRIDE,
+                    downsample: int = IMAGE_DOWNSAMPLE) -> None:
+    """Record the tracking of `demo` (artisg.demo.Demonstration) that gave `result` (artisg.tracking.TrackResult).
+
+    Args:
+        recorder: where to log; returns at once when disabled.
+        demo: the demonstration folder (images, SLAM poses, intrinsics, sphere layout, T_sphere_tip).
+        result: its TrackResult (trajectory, status, reprojection_rms_px, n_markers, raw_poses,
+            mahalanobis2, grasped, registration).
+        articulation: the fitted joint (Articulation, ArticulationEstimate or estimate_document dict), or None.
+        image_stride: log the colour image of every image_stride-th frame (>= 1); poses and scalars go every frame.
+        downsample: image reduction per axis (>= 1).
+    """
+    if not recorder.enabled:
+        return
+    rr = recorder.rr
+    f = max(1, int(downsample))
+    stride = max(1, int(image_stride))
+    k_in = demo.intrinsics
+    K = k_in.K
+    w, h = k_in.width // f, k_in.height // f
+    Ks = np.array([[K[0, 0] / f, 0, (K[0, 2] + 0.5) / f - 0.5], [0, K[1, 1] / f, (K[1, 2] + 0.5) / f - 0.5], [0, 0, 1]])
+    recorder.log("world/demo/camera/image", rr.Pinhole(image_from_camera=Ks, resolution=[w, h],
+                                                       camera_xyz=rr.ViewCoordinates.RDF,
+                                                       image_plane_distance=0.2), static=True)
+    T_world_cam = result.registration.T_world_slam @ demo.T_world_cam
+    T_tip_sphere = np.linalg.inv(np.asarray(demo.T_sphere_tip, dtype=float))
+    raw = np.asarray(result.raw_poses, dtype=float)
+    has_raw = np.all(np.isfinite(raw), axis=1)
+    filt = result.trajectory.positions
+    quality = result.trajectory.quality
+    n = len(demo.frames)
+    frames = np.arange(n)
+    # columns, not one log call per frame: a log call costs ~0.5 ms, a frame's tracking ~15 ms
+    recorder.send_columns("world/demo/camera", FRAME, frames,
+                          rr.Transform3D.columns(translation=T_world_cam[:, :3, 3], mat3x3=T_world_cam[:, :3, :3]))
+    q_col = np.stack([255 * (1 - quality), 255 * quality, np.full(n, 80.0)], axis=1).astype(np.uint8)
+    recorder.send_columns("world/demo/tip/filtered", FRAME, frames,
+                          rr.Points3D.columns(positions=filt, colors=q_col, radii=np.full(n, 0.006)))
+    if has_raw.any():
+        m = int(has_raw.sum())
+        recorder.send_columns("world/demo/tip/raw", FRAME, frames[has_raw],
+                              rr.Points3D.columns(positions=raw[has_raw, :3], colors=np.tile(RAW_COLOR, (m, 1)),
+                                                  radii=np.full(m, 0.004)))
+    shown = frames[::stride]
+    blobs, quads = [], []
+    for k in shown:
+        color = cv2.imread(str(demo.frames[k].color_path), cv2.IMREAD_COLOR)
+        if f > 1:
+            color = cv2.resize(color, (w, h), interpolation=cv2.INTER_AREA)
+        blobs.append(cv2.imencode(".jpg", color, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1].tobytes())
+        if has_raw[k]:
+            T_world_sphere = _pose_matrix(raw[k]) @ T_tip_sphere
+            quads.append(_marker_outlines(demo.sphere_layout, np.linalg.inv(T_world_cam[k]) @ T_world_sphere, K, f))
+        else:  # an empty row clears the previous frame's overlay
+            quads.append(np.zeros((0, 4, 2)))
+    recorder.send_columns("world/demo/camera/image", FRAME, shown,
+                          rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
+    counts = [len(q4) for q4 in quads]
+    strips = [np.vstack([q4, q4[:1]]) for fq in quads for q4 in fq]
+    corners = np.concatenate([fq.reshape(-1, 2) for fq in quads]) if quads else np.zeros((0, 2))
+    recorder.send_columns("world/demo/camera/image/markers", FRAME, shown,
+                          rr.LineStrips2D.columns(strips=strips, colors=np.tile(MARKER_COLOR, (len(strips), 1)),
+                                                  radii=np.full(len(strips), 0.6)).partition(counts))
+    recorder.send_columns("world/demo/camera/image/corners", FRAME, shown,
+                          rr.Points2D.columns(positions=corners, colors=np.tile(MARKER_COLOR, (len(corners), 1)),
+                                              radii=np.full(len(corners), 1.2)).partition([4 * c for c in counts]))
+    recorder.log("world/demo/path/filtered", rr.LineStrips3D([filt], colors=FILTERED_COLOR, radii=0.002,
+                                                             labels=["filtered tip"]), static=True)
+    if has_raw.any():
+        recorder.log("world/demo/path/raw", rr.Points3D(raw[has_raw, :3], colors=RAW_COLOR, radii=0.002), static=True)
+    rms = np.asarray(result.reprojection_rms_px, dtype=float)
+    m2 = np.asarray(result.mahalanobis2, dtype=float)
+    for name, values in (("reprojection_rms_px", rms), ("mahalanobis2", m2)):
+        ok = np.isfinite(values)
+        if ok.any():
+            recorder.send_columns(f"tracking/{name}", FRAME, frames[ok], rr.Scalars.columns(scalars=values[ok]))
+    recorder.send_columns("tracking/quality", FRAME, frames, rr.Scalars.columns(scalars=quality))
+    recorder.send_columns("tracking/n_markers", FRAME, frames,
+                          rr.Scalars.columns(scalars=np.asarray(result.n_markers, dtype=float)))
+    recorder.send_columns("tracking/grasped", FRAME, frames,
+                          rr.Scalars.columns(scalars=np.asarray(result.grasped, dtype=float)))
+    status = np.asarray(result.status).astype(str)
+    changes = np.r_[0, np.flatnonzero(status[1:] != status[:-1]) + 1]
+    recorder.send_columns("tracking/status", FRAME, changes, rr.TextLog.columns(text=status[changes].tolist()))
+    if articulation is not None:
+        kind, point, direction, rng_ = _axis_of(articulation)
+        d = direction / max(np.linalg.norm(direction), 1e-12)
+        unit = "rad" if kind == "revolute" else "m"
+        recorder.log("world/demo/axis", rr.Arrows3D(origins=[point], vectors=[d * AXIS_LENGTH_M], radii=0.006,
+                                                    colors=[JOINT_TYPE_COLORS.get(kind, (255, 255, 255))],
+                                                    labels=[f"{kind} {rng_:.3f} {unit}"]), static=True)

@@ -1,0 +1,89 @@
+"""The Table III tracking benchmark: case selection, metrics, scoring one rendered demonstration, CLI errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from artisg.cli.main import main
+from artisg.eval.tracking_suite import JOINT_TYPES, _summarise, axis_errors, score_case, tracking_cases
+
+ANGLE_TOL_DEG = 1e-9
+DIST_TOL_M = 1e-12
+# One 8 Hz dynamic demo with default noise: world-frame errors carry the walk's SLAM drift (~1 cm).
+SCORE_T_ERR_MAX_CM = 3.0
+SCORE_SHAPE_MAX_CM = 0.6
+SCORE_THETA_MAX_DEG = 3.0
+
+
+def test_axis_errors_are_sign_free_and_measure_at_the_path():
+    theta, d = axis_errors([0, 0, -1], [0.1, 0, 5.0], [0, 0, 1], [0, 0, 0], [0.3, 0.2, 1.0])
+    assert abs(theta) < ANGLE_TOL_DEG and abs(d - 0.1) < DIST_TOL_M
+    theta, _ = axis_errors([1, 0, 0], [0, 0, 0], [0, 0, 1], [0, 0, 0], [0, 0, 0])
+    assert abs(theta - 90.0) < ANGLE_TOL_DEG
+    # a tilted estimate: the distance is taken where the path is (height 1 m), not at the closest approach
+    tilt = np.radians(2.0)
+    _, d = axis_errors([np.sin(tilt), 0, np.cos(tilt)], [0, 0, 0], [0, 0, 1], [0, 0, 0], [0.4, 0, 1.0])
+    assert abs(d - np.sin(tilt)) < DIST_TOL_M  # 1 m up a line tilted by 2 deg
+
+
+def test_cases_cover_both_types_and_several_kinds_deterministically():
+    cases = tracking_cases(6)
+    assert cases == tracking_cases(6)
+    for jtype in JOINT_TYPES:
+        mine = [c for c in cases if c.joint_type == jtype]
+        assert len(mine) == 6
+        assert len({c.object_kind for c in mine}) >= 2
+    assert len({c.name for c in cases}) == len(cases)
+
+
+def test_summary_averages_and_counts_failures_as_wrong_type():
+    from artisg.eval.tracking_suite import TrackingCase
+
+    ok = {"type_ok": True, "t_err_cm": 1.0, "theta_err_deg": 2.0, "d_err_cm": 3.0, "t_err_shape_cm": 0.5,
+          "t_err_tracking_cm": 0.7, "registration_at_element_cm": 0.2, "error": None}
+    bad = {"type_ok": False, "t_err_cm": math.nan, "theta_err_deg": math.nan, "d_err_cm": math.nan,
+           "t_err_shape_cm": math.nan, "t_err_tracking_cm": math.nan, "registration_at_element_cm": math.nan,
+           "error": "TrackingError: no markers"}
+    rows = [(TrackingCase(0, "kitchen", 0, "a/h", "cabinet", "revolute"), {"artisg": ok}),
+            (TrackingCase(1, "kitchen", 0, "b/h", "cabinet", "revolute"), {"artisg": bad}),
+            (TrackingCase(2, "kitchen", 0, "c/h", "drawer", "prismatic"), {"artisg": ok})]
+    s = _summarise(rows, "artisg")
+    assert s["revolute"]["t_err_cm"] == 1.0 and s["revolute"]["failed"] == 1 and s["revolute"]["n"] == 2
+    assert s["type_accuracy"] == pytest.approx(2 / 3, abs=1e-4)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    from artisg.sim.demonstrator import demonstrate
+    from artisg.sim.scene import build_scene
+
+    root = tmp_path_factory.mktemp("eval_tracking")
+    demonstrate(build_scene("tabletop", 0), root / "demo", element_id="cabinet_0/handle_0", view="dynamic",
+                rng=np.random.default_rng(3), fps=8, open_duration_s=2.0, progress=False,
+                truth_path=root / "truth.json", sphere_visibility=False)
+    return root / "demo", root / "truth.json"
+
+
+def test_score_case_tracks_estimates_and_registers(rendered):
+    demo, truth = rendered
+    scores = score_case(demo, truth, ["artisg"], seed=0)["artisg"]
+    assert scores["error"] is None and scores["type_ok"]
+    assert scores["t_err_cm"] < SCORE_T_ERR_MAX_CM
+    assert scores["t_err_shape_cm"] < SCORE_SHAPE_MAX_CM <= SCORE_T_ERR_MAX_CM
+    assert scores["theta_err_deg"] < SCORE_THETA_MAX_DEG
+    assert math.isfinite(scores["d_err_cm"])
+    assert json.loads(truth.read_text())["frames"][0]["sphere_px"] is None  # visibility pass skipped
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["eval", "tracking", "--n", "0"], "--n must be >= 1"),
+    (["eval", "tracking", "--n", "2", "--fault-n", "3"], "--fault-n must be in 0..--n"),
+    (["eval", "tracking", "--n", "1", "--fault-n", "0", "--methods", "magic"], "unknown method 'magic'"),
+])
+def test_bad_arguments_exit_2(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

@@ -1,0 +1,193 @@
+"""What each recorder logs, read back with Rerun's RrdReader: entities, timelines, rows; same input, same values."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import make_graph
+
+from artisg.recording import CASE, FRAME, SIM_TIME, Recorder
+from artisg.recording.execution import LINK_FRAMES, record_execution, record_open
+from artisg.recording.graph import record_graph
+from artisg.recording.readback import read_recording, recording_values
+from artisg.recording.rollouts import record_rollouts
+from artisg.recording.scan import record_scan
+from artisg.recording.tracking import record_tracking
+
+N_SCAN = 6
+
+
+def _record(path, fn, *args, **kwargs):
+    with Recorder.to_file(path, "test") as rec:
+        fn(rec, *args, **kwargs)
+    return read_recording(path)
+
+
+@pytest.fixture(scope="module")
+def tiny_scan(tmp_path_factory):
+    from artisg.scan import load_scan
+    from artisg.sim.scanner import scan_scene
+    from artisg.sim.scene import build_object_scene
+
+    out = scan_scene(build_object_scene("drawer", 0), tmp_path_factory.mktemp("scan") / "scan", n_frames=N_SCAN,
+                     rng=np.random.default_rng(0), progress=False, width=160, height=120)
+    return load_scan(out)
+
+
+def test_scan_recording_holds_images_poses_and_the_fused_cloud(tiny_scan, tmp_path):
+    c = _record(tmp_path / "scan.rrd", record_scan, tiny_scan)
+    assert c["/world/scan/camera"].rows == {FRAME: N_SCAN}
+    assert c["/world/scan/camera/image"].rows == {FRAME: N_SCAN}
+    assert "EncodedImage:blob" in c["/world/scan/camera/image"].components
+    assert "Pinhole:image_from_camera" in c["/world/scan/camera/image"].components
+    assert c["/world/scan/camera/depth"].rows == {FRAME: N_SCAN}
+    assert "DepthImage:buffer" in c["/world/scan/camera/depth"].components
+    assert c["/world/scan/cloud"].static_rows == 1 and c["/scan/info"].static_rows == 1
+    assert recording_values(tmp_path / "scan.rrd") == recording_values(_again(tmp_path, record_scan, tiny_scan))
+
+
+def _again(tmp_path, fn, *args, **kwargs):
+    path = tmp_path / "again.rrd"
+    _record(path, fn, *args, **kwargs)
+    return path
+
+
+def test_disabled_recorders_return_at_once(tiny_scan):
+    rec = Recorder.disabled()
+    record_scan(rec, tiny_scan)
+    record_graph(rec, make_graph())
+    record_rollouts(rec, {"cases": []})
+
+
+def test_graph_recording_holds_nodes_edges_axes_and_trajectories(tmp_path):
+    g = make_graph(seed=3)
+    c = _record(tmp_path / "g.rrd", record_graph, g)
+    for oid in g.objects:
+        assert c[f"/world/graph/objects/{oid}"].static_rows == 1
+    seen = ["/world/graph/elements/cabinet_0/handle_0", "/world/graph/elements/cabinet_0/handle_1"]
+    for path in seen:
+        assert {"Points3D:positions", "Boxes3D:centers"} <= c[path].components
+    # the element discovered by interaction has no points: a box only
+    assert c["/world/graph/elements/microwave_0/edge_0"].components == {"Boxes3D:centers", "Boxes3D:colors",
+                                                                        "Boxes3D:half_sizes", "Boxes3D:radii"}
+    for path in ("/world/graph/edges", "/world/graph/axes", "/world/graph/trajectories", "/world/graph/labels",
+                 "/graph/summary"):
+        assert c[path].static_rows == 1, path
+    assert not any(e.rows for e in c.values())  # a graph is static
+    # the same seed gives the same recording
+    assert recording_values(tmp_path / "g.rrd") == recording_values(_again(tmp_path, record_graph, make_graph(seed=3)))
+    assert recording_values(tmp_path / "g.rrd") != recording_values(_again(tmp_path, record_graph, make_graph(seed=4)))
+
+
+def test_graph_recording_marks_top_k_frames(tiny_scan, tmp_path):
+    g = make_graph()
+    g.meta["selected_frames"] = {"cabinet_0": [0, 2], "microwave_0": [2, 5]}
+    c = _record(tmp_path / "g.rrd", record_graph, g, scan=tiny_scan)
+    assert c["/world/graph/topk/cabinet_0"].static_rows == 1
+    assert c["/graph/topk"].rows == {FRAME: 3}  # frames 0, 2 and 5
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory):
+    from test_tracking import _render_demo
+
+    from artisg.demo import load_demo
+    from artisg.tracking import track_demo
+
+    root, _ = _render_demo(tmp_path_factory.mktemp("demo") / "demo", 10, seed=7, hide=slice(4, 6))
+    demo = load_demo(root)
+    return demo, track_demo(demo)
+
+
+def test_tracking_recording_holds_images_markers_tips_and_scalars(tracked, tmp_path):
+    demo, result = tracked
+    measured = int(np.isfinite(result.reprojection_rms_px).sum())
+    assert 0 < measured < 10
+    axis = {"type": "revolute", "axis": {"point": [0, 0, 0], "direction": [0, 0, 2]}, "range": 1.0}
+    c = _record(tmp_path / "t.rrd", record_tracking, demo, result, articulation=axis, image_stride=2)
+    assert c["/world/demo/camera"].rows == {FRAME: 10}
+    assert c["/world/demo/camera/image"].rows == {FRAME: 5}
+    assert c["/world/demo/tip/filtered"].rows == {FRAME: 10}
+    assert c["/world/demo/tip/raw"].rows == {FRAME: measured}
+    assert "LineStrips2D:strips" in c["/world/demo/camera/image/markers"].components
+    assert "Points2D:positions" in c["/world/demo/camera/image/corners"].components
+    assert c["/tracking/reprojection_rms_px"].rows == {FRAME: measured}
+    assert c["/tracking/quality"].rows == {FRAME: 10}
+    assert c["/tracking/status"].rows[FRAME] >= 3  # measured -> predicted -> measured
+    assert c["/world/demo/axis"].static_rows == 1
+    assert c["/world/demo/path/filtered"].static_rows == 1
+
+
+def _execution(n: int = 500):
+    from executor.joint_trajectory import JointTrajectory
+    from robots.panda import Q_HOME
+
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    q = Q_HOME + s * np.array([0.3, 0.2, 0.0, 0.2, 0.0, 0.1, 0.0])
+    stage = (np.arange(n) >= n // 2).astype(int)
+    T = np.eye(4)
+    T[:3, 3] = [-0.5, 0.2, 0.0]
+    traj = JointTrajectory(0.001, q, np.gradient(q, 0.001, axis=0), np.zeros_like(q), np.full(n, 0.08), stage,
+                           ("approach", "pregrasp"), T)
+    report = SimpleNamespace(t_s=10.0 + np.arange(n) * 0.001, q=q + 1e-3, qd=traj.qd, q_ref=q,
+                             force_n=np.linspace(0, 5, n), gripper_width_m=np.full(n, 0.08), stage=stage,
+                             stage_names=("approach", "pregrasp", "settle"), completed=True, reason=None, detail="")
+    return traj, report
+
+
+def test_execution_recording_holds_robot_paths_joints_and_stages(tmp_path):
+    traj, report = _execution()
+    c = _record(tmp_path / "e.rrd", record_execution, traj, report)
+    for link in LINK_FRAMES:
+        assert c[f"/world/robot/{link}"].rows == {SIM_TIME: 26}  # 50 Hz over 0.5 s, and the last period
+        assert "Asset3D:blob" in c[f"/world/robot/{link}/mesh"].components
+    assert c["/world/robot/tcp_planned"].static_rows == 1 and c["/world/robot/tcp_executed"].static_rows == 1
+    for j in range(1, 8):
+        assert c[f"/execution/q/j{j}/measured"].rows == {SIM_TIME: 100}  # 200 Hz
+        assert c[f"/execution/q/j{j}/min"].rows == {SIM_TIME: 2}
+        assert c[f"/execution/qd/j{j}/max"].rows == {SIM_TIME: 2}
+    assert c["/execution/force_n/measured"].rows == {SIM_TIME: 500}  # full rate: no contact spike lost
+    assert c["/execution/stage"].rows == {SIM_TIME: 2}
+    assert c["/execution/outcome"].rows == {SIM_TIME: 1}
+    assert recording_values(tmp_path / "e.rrd") == recording_values(_again(tmp_path, record_execution, traj, report))
+
+
+def test_open_recording_adds_plan_graph_and_result(tmp_path):
+    from executor.retarget import TipPath
+
+    traj, report = _execution(200)
+    line = np.tile(np.eye(4), (5, 1, 1))
+    line[:, 0, 3] = np.linspace(0, 0.1, 5)
+    plan = SimpleNamespace(target="microwave", method="memory", element_id="microwave_0/edge_0",
+                           object_id="microwave_0", opening_fraction=1.0, T_world_base=traj.T_world_base,
+                           tip_path=TipPath(line, line, line), trajectory=traj, retrieval=None,
+                           timings_s={"total": 1.0})
+    result = {"success": True, "opening": 1.2, "opening_target": 1.3, "reason": None}
+    c = _record(tmp_path / "o.rrd", record_open, plan, report, result, graph=make_graph())
+    for seg in ("pregrasp", "pull", "retreat"):
+        assert c[f"/world/plan/tip_path/{seg}"].static_rows == 1
+    assert c["/execution/result"].static_rows == 1 and c["/plan/summary"].static_rows == 1
+    assert c["/execution/opening/reached"].rows == {SIM_TIME: 1}
+    assert c["/world/graph/axes"].static_rows == 1
+    # planning failed: the result only
+    c = _record(tmp_path / "f.rrd", record_open, None, None, {"success": False, "reason": "planning: IKFailed"})
+    assert c["/execution/result"].static_rows == 1 and "/world/robot" not in c
+
+
+def test_rollouts_recording_has_success_per_case(tmp_path):
+    cases = [{"case": {"index": i, "kind": "drawer", "element_id": f"e{i}", "target": "drawer"},
+              "methods": {"memory": {"success": True, "opening_fraction": 0.9},
+                          "pull": {"success": i == 0, "opening_fraction": None, "reason": "contact_force"}}}
+             for i in range(3)]
+    report = {"settings": {"n": 3}, "cases": cases,
+              "methods": {"memory": {"n": 3, "successes": 3, "success_rate": 1.0, "ci95": [0.4, 1.0]},
+                          "pull": {"n": 3, "successes": 1, "success_rate": 0.33, "ci95": [0.06, 0.8]}}}
+    c = _record(tmp_path / "r.rrd", record_rollouts, report)
+    for m in ("memory", "pull"):
+        assert c[f"/rollouts/success/{m}"].rows == {CASE: 3}
+        assert c[f"/rollouts/success_rate/{m}"].rows == {CASE: 3}
+    assert c["/rollouts/opening_fraction/memory"].rows == {CASE: 3}
+    assert "/rollouts/opening_fraction/pull" not in c
+    assert c["/rollouts/case"].rows == {CASE: 3} and c["/rollouts/summary"].static_rows == 1
