@@ -66,7 +66,7 @@ def bench_build(out: Path) -> None:
     rrd = out / "build.rrd"
     t = time.perf_counter()
     with Recorder.to_file(rrd, "build") as rec:
-        record_scan(rec, scan, images=False)
+        record_scan(rec, scan, images=False, cloud=False)
         record_graph(rec, graph, scan=scan)
     _line("build", work, time.perf_counter() - t, rrd, "frame", len(scan))
 

@@ -8,6 +8,12 @@ from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph, Tra
 FEATURE_DIM = 16
 
 
+@pytest.fixture(autouse=True)
+def _no_run_recordings(monkeypatch):
+    """Commands run by tests write no run folders into ./logs (tests of recording opt back in)."""
+    monkeypatch.setenv("ARTISG_NO_RECORD", "1")
+
+
 def make_graph(seed: int = 0) -> SceneGraph:
     """A graph with two objects, a seen handle with a demonstrated revolute articulation,
     a seen prismatic drawer handle without trajectory, and an element discovered by interaction."""

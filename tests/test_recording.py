@@ -177,3 +177,21 @@ def test_review_of_a_bad_run_dir_exits_2_with_one_message(logs, tmp_path, capsys
     assert "has no recording.rrd" in capsys.readouterr().err
     assert main(["review", "--list"]) == 0
     assert "(no recording)" in capsys.readouterr().out
+
+
+def test_rerun_spawn_streams_instead_of_writing_an_rrd(logs, demo_dir, capsys, monkeypatch):
+    import artisg.cli.run_record as run_record
+
+    spawned = []
+
+    def fake_spawn(name, *, recording_id=None):  # no viewer here: record what would be streamed
+        spawned.append(name)
+        return Recorder.disabled(name)
+
+    monkeypatch.setattr(run_record.Recorder, "spawn", staticmethod(fake_spawn))
+    assert main(["--rerun-spawn", "track", str(demo_dir), "--json"]) == 0
+    [run] = list_runs()
+    assert spawned == ["track"] and not run.has_recording
+    assert run.read_result()["result"]["n_frames"] == 10 and run.log_path.is_file()
+    assert main(["--no-record", "--rerun-spawn", "track", str(demo_dir)]) == 2
+    assert "exclude each other" in capsys.readouterr().err

@@ -25,15 +25,19 @@ def _record(path, fn, *args, **kwargs):
     return read_recording(path)
 
 
-@pytest.fixture(scope="module")
-def tiny_scan(tmp_path_factory):
+def _tiny_scan(folder):
     from artisg.scan import load_scan
     from artisg.sim.scanner import scan_scene
     from artisg.sim.scene import build_object_scene
 
-    out = scan_scene(build_object_scene("drawer", 0), tmp_path_factory.mktemp("scan") / "scan", n_frames=N_SCAN,
-                     rng=np.random.default_rng(0), progress=False, width=160, height=120)
+    out = scan_scene(build_object_scene("drawer", 0), folder / "scan", n_frames=N_SCAN, rng=np.random.default_rng(0),
+                     progress=False, width=160, height=120)
     return load_scan(out)
+
+
+@pytest.fixture(scope="module")
+def tiny_scan(tmp_path_factory):
+    return _tiny_scan(tmp_path_factory.mktemp("scan"))
 
 
 def test_scan_recording_holds_images_poses_and_the_fused_cloud(tiny_scan, tmp_path):
@@ -45,7 +49,9 @@ def test_scan_recording_holds_images_poses_and_the_fused_cloud(tiny_scan, tmp_pa
     assert c["/world/scan/camera/depth"].rows == {FRAME: N_SCAN}
     assert "DepthImage:buffer" in c["/world/scan/camera/depth"].components
     assert c["/world/scan/cloud"].static_rows == 1 and c["/scan/info"].static_rows == 1
-    assert recording_values(tmp_path / "scan.rrd") == recording_values(_again(tmp_path, record_scan, tiny_scan))
+    # the same seed gives the same scan and the same recording
+    rescanned = _tiny_scan(tmp_path)
+    assert recording_values(tmp_path / "scan.rrd") == recording_values(_again(tmp_path, record_scan, rescanned))
 
 
 def _again(tmp_path, fn, *args, **kwargs):
@@ -191,3 +197,19 @@ def test_rollouts_recording_has_success_per_case(tmp_path):
     assert c["/rollouts/opening_fraction/memory"].rows == {CASE: 3}
     assert "/rollouts/opening_fraction/pull" not in c
     assert c["/rollouts/case"].rows == {CASE: 3} and c["/rollouts/summary"].static_rows == 1
+
+
+def test_build_command_records_the_graph_on_the_scan_frames(tiny_scan, tmp_path, monkeypatch, capsys):
+    from artisg.cli.main import main
+    from artisg.recording import list_runs
+
+    monkeypatch.setenv("ARTISG_LOGS", str(tmp_path / "logs"))
+    monkeypatch.delenv("ARTISG_NO_RECORD", raising=False)
+    assert main(["build", str(tiny_scan.root), "--out", str(tmp_path / "g.npz"), "--encoder", "none", "--json"]) == 0
+    [run] = list_runs()
+    assert run.command == "build" and "objects" in run.read_result()["summary"]
+    c = read_recording(run.recording_path)
+    assert c["/world/scan/camera"].rows == {FRAME: N_SCAN}
+    assert "/world/scan/camera/image" in c and "/world/scan/cloud" not in c  # images and cloud: the scan's run
+    assert any(path.startswith("/world/graph/objects/") for path in c)
+    assert c["/graph/summary"].static_rows == 1

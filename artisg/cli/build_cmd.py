@@ -71,7 +71,7 @@ def _build(args) -> int:
     if encoder is not None:
         embed_graph(graph, encoder)
     save_graph(graph, args.out)
-    record_scan(recorder, scan, images=False)  # camera path and fused cloud under the graph; images: the scan run
+    record_scan(recorder, scan, images=False, cloud=False)  # the camera path; images and cloud: the scan's run
     record_graph(recorder, graph, scan=scan)
     timing = graph.meta["timing_s"]
     doc = {"graph": str(args.out), "scan": str(args.scan), "segmenter": name, "k": args.k,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 METHODS = ("memory", "static", "pull")
@@ -28,6 +29,7 @@ def add_parser(verbs) -> None:
                         "pull: straight back from the handle")
     p.add_argument("--rebuild", action="store_true", help="build the memory again even if a cached one exists")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
+    add_record_options(p)
     p.set_defaults(run=_open)
 
 
@@ -46,10 +48,13 @@ def _open(args) -> int:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if not args.target.strip():
         raise InputError("the target is empty; name what to open, e.g. \"microwave\"")
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.open_eval import run_open
+    from artisg.recording.execution import record_open
     from artisg.sim.scene import build_scene
 
     scene = build_scene(args.scene, seed=args.seed)
+    run, rec = open_run(args, "open")
     progress = not args.json
     if args.graph is not None:
         graph = load_graph(args.graph)
@@ -57,6 +62,13 @@ def _open(args) -> int:
     else:
         graph = _memory_for(scene, args, progress)
     result = run_open(scene, graph, args.target, method=args.method, seed=args.seed, progress=progress)
+    doc = result.as_dict()
+    record_open(rec, result.plan, result.report, doc, graph=graph)
+    finish_run(run, doc, summary=f"{'success' if result.success else 'failed'}: {args.method} open {args.target!r}")
+    if run is not None and progress:
+        import sys
+
+        sys.stderr.write(f"run: {run.path} (artisg review {run.path})\n")
     if args.json:
         print_json(result.as_dict())
     else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 METHODS = ("memory", "static", "pull")
@@ -16,6 +17,7 @@ def add_parser(verbs) -> None:
     p.add_argument("--seed", type=int, default=0, help="fixes the case set (default 0)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
+    add_record_options(p)
     p.set_defaults(run=_rollouts)
 
 
@@ -32,9 +34,15 @@ def _rollouts(args) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.rollouts import rollouts_table, run_rollouts
+    from artisg.recording.rollouts import record_rollouts
 
+    run, rec = open_run(args, "rollouts")
     report = run_rollouts(args.n, methods=methods, seed=args.seed, workers=args.workers, progress=not args.json)
+    record_rollouts(rec, report)
+    rates = ", ".join(f"{m} {v['successes']}/{v['n']}" for m, v in report["methods"].items())
+    finish_run(run, report, summary=f"rollouts n={args.n}: {rates}")
     if args.json:
         print_json(report)
     else:

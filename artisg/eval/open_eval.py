@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -59,9 +59,11 @@ class OpenResult:
     reason: str | None = None
     timings_s: dict = field(default_factory=dict)
     real_time_factor: float = math.nan
+    plan: object = field(default=None, repr=False, compare=False)  # the OpenPlan (not in as_dict)
+    report: object = field(default=None, repr=False, compare=False)  # the ExecutionReport (not in as_dict)
 
     def as_dict(self) -> dict:
-        d = asdict(self)
+        d = {k: v for k, v in asdict(replace(self, plan=None, report=None)).items() if k not in ("plan", "report")}
         for k, v in d.items():
             if isinstance(v, float) and not math.isfinite(v):
                 d[k] = None
@@ -123,6 +125,7 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.timings_s.update({f"plan_{k}": v for k, v in plan.timings_s.items()})
     result.timings_s["plan"] = time.perf_counter() - t0
     result.element_id = plan.element_id
+    result.plan = plan
     element = graph.elements[plan.element_id]
     if intended_element is not None:
         joints = {j.name: j for o in scene.truth.objects for j in o.joints}
@@ -144,6 +147,7 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     world = FrankaSimWorld(scene, plan.T_world_base, q_start=plan.trajectory.q[0])
     closed = world.joint_position(joint.name)
     report = execute(plan.trajectory, world, progress=progress)
+    result.report = report
     opened = max(0.0, world.joint_position(joint.name) - closed)  # joints open with increasing value
     result.opening = float(opened)
     result.opening_fraction = float(opened / result.opening_target) if result.opening_target > 0 else math.nan

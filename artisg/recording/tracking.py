@@ -30,6 +30,7 @@ IMAGE_STRIDE = 2  # images of every 2nd frame: decoding one costs ~half a frame'
 JPEG_QUALITY = 80
 AXIS_LENGTH_M = 0.3
 MARKER_COLOR = (0, 255, 0)
+MIN_VIEW_COSINE = 0.15  # markers seen more obliquely than ~80 deg are rarely detected: not drawn
 
 
 def _pose_matrix(row: np.ndarray) -> np.ndarray:
@@ -45,7 +46,8 @@ def _marker_outlines(layout, T_cam_sphere: np.ndarray, K: np.ndarray, f: int) ->
     corners = np.asarray(layout.corners_sphere) @ R.T + t  # (N, 4, 3) camera frame
     normals = np.asarray(layout.normals_sphere) @ R.T
     centres = corners.mean(axis=1)
-    facing = (np.einsum("ij,ij->i", normals, -centres) > 0) & np.all(corners[:, :, 2] > 0, axis=1)
+    cos = np.einsum("ij,ij->i", normals, -centres) / np.linalg.norm(centres, axis=1)
+    facing = (cos > MIN_VIEW_COSINE) & np.all(corners[:, :, 2] > 0, axis=1)
     c = corners[facing]
     if len(c) == 0:
         return np.zeros((0, 4, 2))
@@ -123,12 +125,8 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
     counts = [len(q4) for q4 in quads]
     strips = [np.vstack([q4, q4[:1]]) for fq in quads for q4 in fq]
     corners = np.concatenate([fq.reshape(-1, 2) for fq in quads]) if quads else np.zeros((0, 2))
-    recorder.send_columns("world/demo/camera/image/markers", FRAME, shown,
-                          rr.LineStrips2D.columns(strips=strips, colors=np.tile(MARKER_COLOR, (len(strips), 1)),
-                                                  radii=np.full(len(strips), 0.6)).partition(counts))
-    recorder.send_columns("world/demo/camera/image/corners", FRAME, shown,
-                          rr.Points2D.columns(positions=corners, colors=np.tile(MARKER_COLOR, (len(corners), 1)),
-                                              radii=np.full(len(corners), 1.2)).partition([4 * c for c in counts]))
+    if strips:
+        _send_overlay(recorder, shown, strips, corners, counts)
     recorder.log("world/demo/path/filtered", rr.LineStrips3D([filt], colors=FILTERED_COLOR, radii=0.002,
                                                              labels=["filtered tip"]), static=True)
     if has_raw.any():
@@ -154,3 +152,14 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
         recorder.log("world/demo/axis", rr.Arrows3D(origins=[point], vectors=[d * AXIS_LENGTH_M], radii=0.006,
                                                     colors=[JOINT_TYPE_COLORS.get(kind, (255, 255, 255))],
                                                     labels=[f"{kind} {rng_:.3f} {unit}"]), static=True)
+
+
+def _send_overlay(recorder: Recorder, shown: np.ndarray, strips: list, corners: np.ndarray, counts: list[int]) -> None:
+    """Marker outlines and corners per shown frame (counts: markers per frame; 0 clears the overlay)."""
+    rr = recorder.rr
+    recorder.send_columns("world/demo/camera/image/markers", FRAME, shown,
+                          rr.LineStrips2D.columns(strips=strips, colors=np.tile(MARKER_COLOR, (len(strips), 1)),
+                                                  radii=np.full(len(strips), 0.6)).partition(counts))
+    recorder.send_columns("world/demo/camera/image/corners", FRAME, shown,
+                          rr.Points2D.columns(positions=corners, colors=np.tile(MARKER_COLOR, (len(corners), 1)),
+                                              radii=np.full(len(corners), 1.2)).partition([4 * c for c in counts]))
