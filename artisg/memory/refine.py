@@ -24,10 +24,10 @@ Action = Literal["attached", "created", "rejected"]
 ACTIONS: tuple[str, ...] = ("attached", "created", "rejected")
 
 # p_1 to the nearest point of an element node [m]. Measured on rendered kitchen demos (docs/refine.md):
-# p_1 lies 0.1-1.9 cm from the points of the element it grasps (0.8-3.5 cm from its centroid: the tip
+# p_1 lies 0.1-1.6 cm from the points of the element it grasps (0.6-3.9 cm from its centroid: the tip
 # sits between the finger pads, backed off up to 2.8 cm from the grasp point, plus grasp offset and
-# tracking error), while the hidden microwave door edge's p_1 lies 5.5-6.1 cm from the points of the
-# nearest other element (its push button; 7.8-8.4 cm from its centroid). 4 cm sits between, with
+# tracking error), while the hidden microwave door edge's p_1 lies 5.6-9.0 cm from the points of the
+# nearest other element (its push button; 8.0-11.0 cm from its centroid). 4 cm sits between, with
 # room for a 1-2 cm registration error; points, not centroids, so a long bar handle's seen centroid bias
 # does not count against a grasp at its end.
 ATTACH_DISTANCE_M = 0.04
