@@ -57,7 +57,12 @@ def _refine(args) -> int:
     for i, demo in enumerate(demos, 1):
         _log(args, f"[{i}/{len(demos)}] tracking {demo.root}")
         try:
-            item = evidence_from_demo(demo, name=str(demo.root))
+            anchor = None
+            if demo.registration == "anchor":
+                from artisg.registration import anchor_pose_from_meta
+
+                anchor = anchor_pose_from_meta(graph.meta, str(args.graph))
+            item = evidence_from_demo(demo, name=str(demo.root), T_world_anchor=anchor)
         except ArtisgError as exc:
             errors.append(f"{demo.root}: {exc}" if str(demo.root) not in str(exc) else str(exc))
             continue

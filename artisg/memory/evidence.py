@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from artisg.articulation import estimate_from_trajectory
 from artisg.demo import Demonstration
-from artisg.errors import ArtisgError
+from artisg.errors import ArtisgError, InputError
 from artisg.memory.refine import DemonstrationEvidence
 from artisg.tracking import TrackOptions, track_demo
 
@@ -28,17 +28,25 @@ class TrackedEvidence:
 
 
 def evidence_from_demo(demo: Demonstration, *, name: str | None = None, options: TrackOptions | None = None,
-                       progress: bool = False) -> TrackedEvidence:
+                       T_world_anchor=None, progress: bool = False) -> TrackedEvidence:
     """Track ``demo`` (artisg.tracking.track_demo), take its grasped trajectory and estimate its joint.
 
     The trajectory is in the frame track_demo returns (the scan/world frame for a demo that
     shares the scan's SLAM frame or is registered by the tracker). A failed estimate is an
     outcome: the evidence then has no articulation and ``estimate_error`` says why.
 
+    `T_world_anchor` (the graph's ``meta["anchor"]`` pose, artisg.registration.anchor_pose_from_meta)
+    registers a demo recorded with anchor registration to the graph's frame.
+
     Raises:
         TrackingError: the sphere is never seen, or fewer than 2 grasped frames.
+        InputError: an anchor-registered demo without `T_world_anchor` (its poses would be in
+            its own SLAM frame, not the graph's).
     """
-    result = track_demo(demo, options=options, progress=progress)
+    result = track_demo(demo, options=options, T_world_anchor=T_world_anchor, progress=progress)
+    if result.frame != "world":
+        raise InputError(f"{name or demo.root}: recorded with anchor registration; refining a graph with it needs "
+                         "the graph's anchor pose (a graph whose scan located the anchor marker)")
     trajectory = result.grasped_trajectory()
     articulation, problem = None, None
     try:

@@ -121,7 +121,13 @@ def refine_with_demos(graph: SceneGraph, folders: Sequence[str | Path], *, param
     for i, folder in enumerate(folders):
         if log is not None:
             log(f"tracking and estimating {Path(folder).name} ({i + 1}/{len(folders)})")
-        item = evidence_from_demo(load_demo(folder), name=str(folder), progress=progress)
+        demo = load_demo(folder)
+        T_world_anchor = None
+        if demo.registration == "anchor":
+            from artisg.registration import anchor_pose_from_meta
+
+            T_world_anchor = anchor_pose_from_meta(graph.meta, "the scan's graph")
+        item = evidence_from_demo(demo, name=str(folder), T_world_anchor=T_world_anchor, progress=progress)
         evidence.append(item.evidence)
         demos.append({"folder": str(folder), "n_frames": item.n_frames, "n_measured": item.n_measured,
                       "estimate_error": item.estimate_error})
