@@ -66,7 +66,7 @@ def _track(args) -> int:
     try:
         from artisg.articulation import estimate_from_trajectory
 
-        articulation = estimate_document(estimate_from_trajectory(grasped))
+        articulation = estimate_document(estimate_from_trajectory(result.evidence_trajectory()))
     except ArtisgError as exc:  # a track that does not move is an outcome, not a failed command
         problem = str(exc)
     record_tracking(recorder, demo, result, articulation=articulation)

@@ -192,7 +192,7 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
             m["t_err_tracking_cm"] = 100 * float(np.sqrt(np.mean(np.sum((p_track - tip_true) ** 2, axis=1))))
             m["registration_at_element_cm"] = 100 * float(np.linalg.norm(T_fix[:3, :3] @ centroid + T_fix[:3, 3]
                                                                       - centroid))
-            est = estimate_from_trajectory(res.grasped_trajectory())
+            est = estimate_from_trajectory(res.evidence_trajectory())
             _fill_axis(m, est.type, est.axis_direction, est.axis_point, joint, centroid)
         except ArtisgError as exc:
             m["error"] = f"{type(exc).__name__}: {exc}"

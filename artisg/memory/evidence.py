@@ -48,9 +48,13 @@ def evidence_from_demo(demo: Demonstration, *, name: str | None = None, options:
         raise InputError(f"{name or demo.root}: recorded with anchor registration; refining a graph with it needs "
                          "the graph's anchor pose (a graph whose scan located the anchor marker)")
     trajectory = result.grasped_trajectory()
+    try:
+        evidence_path = result.evidence_trajectory()
+    except ArtisgError:
+        evidence_path = trajectory
     articulation, problem = None, None
     try:
-        articulation = estimate_from_trajectory(trajectory).to_articulation()
+        articulation = estimate_from_trajectory(evidence_path).to_articulation()
     except ArtisgError as exc:
         problem = str(exc)
     evidence = DemonstrationEvidence(trajectory, articulation, name if name is not None else str(demo.root))

@@ -90,6 +90,24 @@ def _projection_jacobian(points_cam: np.ndarray, fx: float, fy: float) -> np.nda
     return (J_proj @ J_pose).reshape(2 * n, 6)
 
 
+def planar_alternatives(corr: MarkerCorrespondences, intrinsics: PinholeIntrinsics) -> list[np.ndarray]:
+    """Both IPPE solutions T_cam_sphere (4, 4) of a one-marker view (its corners are coplanar: a planar
+    target seen at an angle has two poses that fit the image about equally well); [] otherwise."""
+    if len(corr.marker_ids) != 1:
+        return []
+    obj = np.ascontiguousarray(corr.object_points_sphere, np.float64)
+    img = np.ascontiguousarray(corr.image_points, np.float64)
+    ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, intrinsics.K, None, flags=cv2.SOLVEPNP_IPPE)
+    out = []
+    for rvec, tvec in zip(rvecs if ok else [], tvecs if ok else []):
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T[:3, 3] = np.asarray(tvec).reshape(3)
+        if np.all(obj @ T[:3, :3].T[:, 2] + T[2, 3] > 0):
+            out.append(T)
+    return out
+
+
 def _solve(obj: np.ndarray, img: np.ndarray, K: np.ndarray):
     ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:

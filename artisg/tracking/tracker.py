@@ -19,11 +19,13 @@ from artisg.tracking.pose_filter import (
     continuous_quaternions,
     filter_poses,
 )
-from artisg.tracking.sphere_pose import SpherePoseEstimator
+from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
 from robots.tracking_sphere import REFINEMENTS, MarkerLayout
 
 # Position std [m] of a measurement that earns quality 1; a std s gives min(1, ref / s).
 QUALITY_REF_STD_M = 0.001
+# Pose distance for choosing between a one-marker view's two poses: metres per radian of rotation.
+DISAMBIGUATION_M_PER_RAD = 0.1
 
 
 class TrackingError(ArtisgError):
@@ -39,12 +41,15 @@ class TrackOptions:
         smooth: run the RTS smoother after the forward filter (offline); False = causal.
         min_markers: fewest markers a frame needs to give a measurement.
         filter: the Kalman filter's noise model and gate.
+        disambiguate: choose each one-marker frame's pose between its two planar solutions by the
+            track of the multi-marker frames (two filter passes).
     """
 
     refinement: str = "edges"
     smooth: bool = True
     min_markers: int = 1
     filter: PoseFilterParams = field(default_factory=PoseFilterParams)
+    disambiguate: bool = True
 
     def __post_init__(self):
         if self.refinement not in REFINEMENTS:
@@ -90,6 +95,22 @@ class TrackResult:
     def duration_s(self) -> float:
         return float(self.trajectory.t[-1] - self.trajectory.t[0])
 
+    def evidence_trajectory(self) -> Trajectory:
+        """The grasped frames from the first to the last measured one: what the joint is estimated from.
+        Gaps between measurements are kept (the smoother interpolates them from both sides); predicted
+        frames before the first or after the last measurement are extrapolations, not evidence. The
+        full grasped path is `grasped_trajectory()`.
+
+        Raises TrackingError with fewer than 3 such frames."""
+        measured = np.flatnonzero(self.grasped & (self.status == STATUS_MEASURED))
+        if len(measured) < 3:
+            raise TrackingError(f"{len(measured)} measured grasped frame(s): estimating a joint needs at least 3")
+        keep = self.grasped.copy()
+        keep[: measured[0]] = False
+        keep[measured[-1] + 1:] = False
+        tr = self.trajectory
+        return Trajectory(tr.t[keep], tr.poses[keep], tr.quality[keep])
+
     def grasped_trajectory(self) -> Trajectory:
         """The trajectory restricted to the grasped frames (the element's motion)."""
         g = self.grasped
@@ -97,6 +118,34 @@ class TrackResult:
             raise TrackingError(f"{int(g.sum())} grasped frame(s): a grasped trajectory needs at least 2")
         tr = self.trajectory
         return Trajectory(tr.t[g], tr.poses[g], tr.quality[g])
+
+
+def _disambiguate_single_markers(t, T_meas, cov, alternatives: dict[int, list[np.ndarray]],
+                                 opts: TrackOptions) -> None:
+    """One-marker frames: keep, of the two planar (IPPE) poses, the one nearer the track of the frames
+    with two or more markers (filtered and smoothed without the one-marker frames). In place.
+
+    A single square marker seen at an angle fits two poses; the wrong one is a few centimetres off
+    and tilted tens of degrees, and a run of such frames drags a filter with it. Frames with no
+    multi-marker track around them keep the full PnP's choice.
+    """
+    multi = T_meas.copy()
+    for k in alternatives:
+        multi[k] = np.nan
+    if not np.isfinite(multi[:, 0, 0]).any():
+        return
+    ref = filter_poses(t, multi, cov, params=opts.filter, smooth=True).T_world
+    for k, cands in alternatives.items():
+        if not cands:
+            continue
+        R_ref, p_ref = ref[k][:3, :3], ref[k][:3, 3]
+
+        def distance(T):
+            angle = np.arccos(np.clip((np.trace(R_ref.T @ T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+            return angle * DISAMBIGUATION_M_PER_RAD + float(np.linalg.norm(T[:3, 3] - p_ref))
+
+        best = min(cands + [T_meas[k]], key=distance)
+        T_meas[k] = best
 
 
 def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOptions | None = None,
@@ -138,6 +187,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     rms = np.full(n, np.nan)
     n_markers = np.zeros(n, dtype=int)
     frames = progress_bar(demo.frames, total=n, label="track", enabled=progress)
+    alternatives: dict[int, list[np.ndarray]] = {}
     for k, frame in enumerate(frames):
         meas, corr = estimator.estimate(frame.color())
         if meas is None or meas.n_markers < opts.min_markers:
@@ -145,8 +195,12 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         T_meas[k], cov[k] = meas.in_world(T_world_cam[k])
         rms[k] = meas.rms_px
         n_markers[k] = meas.n_markers
+        if meas.n_markers == 1:
+            alternatives[k] = [T_world_cam[k] @ T for T in planar_alternatives(corr, demo.intrinsics)]
     if not np.isfinite(rms).any():
         raise TrackingError(f"{getattr(demo, 'root', 'demo')}: no frame shows {opts.min_markers}+ sphere markers")
+    if alternatives and opts.disambiguate:
+        _disambiguate_single_markers(t, T_meas, cov, alternatives, opts)
     track = filter_poses(t, T_meas, cov, params=opts.filter, smooth=opts.smooth)
     T_sphere_tip = np.asarray(demo.T_sphere_tip, dtype=float)
     T_world_tip = track.T_world @ T_sphere_tip
