@@ -31,7 +31,7 @@ from artisg.sim.anchor import PlacedAnchor, add_anchor_marker, scene_anchor
 from artisg.sim.ground_truth import ElementTruth, JointTruth
 from artisg.sim.records import closed_data, subtree_bodies
 from artisg.sim.scanner import (DEFAULT_HEIGHT, DEFAULT_WIDTH, EYE_HEIGHT_M, EYE_HEIGHT_SPREAD_M, FOVY_DEG,
-                                VISIBLE_GEOM_GROUPS, ScanRenderer, look_at_opencv)
+                                VISIBLE_GEOM_GROUPS, ScanRenderer, clear_line_of_sight, look_at_opencv)
 from artisg.sim.sensor_noise import SensorNoise, apply_color_noise, apply_depth_noise, slam_poses
 from artisg.sim.sim_scene import SimScene
 from artisg.transforms import invert_transform, make_transform, quat_wxyz_from_xyzw
@@ -535,9 +535,11 @@ def _stand_point(rng, grasp: Grasp, clearance: _Clearance, T_tip_samples: np.nda
     raise SceneError(f"no free floor to stand in front of element {grasp.element.id!r}")
 
 
-def _anchor_viewpoint(rng, anchor: PlacedAnchor, clearance: _Clearance) -> np.ndarray:
+def _anchor_viewpoint(rng, anchor: PlacedAnchor, clearance: _Clearance, model=None, data=None,
+                      eye_m: float | None = None) -> np.ndarray:
     """Body position (2,) [m] in front of the anchor marker: near, and a little to one side (a square
-    marker seen head-on gives the least accurate rotation)."""
+    marker seen head-on gives the least accurate rotation), with a clear line of sight from the eye to
+    the marker (ray cast against the closed scene when `model`, `data` and `eye_m` are given)."""
     T = anchor.T_world_anchor
     n = T[:2, 2] / max(np.linalg.norm(T[:2, 2]), 1e-9)
     along = np.array([-n[1], n[0]])
@@ -546,6 +548,10 @@ def _anchor_viewpoint(rng, anchor: PlacedAnchor, clearance: _Clearance) -> np.nd
         * rng.choice([-1.0, 1.0], ANCHOR_VIEW_CANDIDATES)
     cands = T[:2, 3] + dist[:, None] * (np.cos(angle)[:, None] * n + np.sin(angle)[:, None] * along)
     free = clearance.distance(cands)
+    if model is not None:
+        marker = T[:3, 3] + 0.01 * T[:3, 2]
+        seen = np.array([clear_line_of_sight(model, data, marker, np.r_[c, eye_m]) for c in cands])
+        free = np.where(seen, free, -np.inf)
     ok = np.flatnonzero(free >= BODY_RADIUS_M)
     return cands[int(ok[0])] if len(ok) else cands[int(np.argmax(free))]
 
@@ -779,7 +785,7 @@ def plan_demo(scene: SimScene, element_id: str, *, view: str = "dynamic", regist
     stand = _stand_point(rng_stand, grasp, clearance, T_grasp_samples @ T_grasp_tip, eye_task, n_front)
     focus = 0.5 * (T_grasp_samples[:, :3, 3].min(axis=0) + T_grasp_samples[:, :3, 3].max(axis=0))
     if registration == "anchor":
-        start = _anchor_viewpoint(rng_stand, anchor, clearance)
+        start = _anchor_viewpoint(rng_stand, anchor, clearance, scene.model, data0, eye_stand)
         path = _walk_path(start, stand, clearance, anchor.T_world_anchor[:3, 2], n_front)
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         phases = [("anchor", dwell), ("walk", max(MIN_WALK_S, length / WALK_SPEED_M_S))]

@@ -334,13 +334,13 @@ def plan_anchor_glance(scene: SimScene, T_world_anchor: np.ndarray, n_frames: in
         xy = centre[:2] + dist * (math.cos(angle) * n_xy + math.sin(angle) * side)
         eye = np.r_[xy, EYE_HEIGHT_M + rng.uniform(-EYE_HEIGHT_SPREAD_M, EYE_HEIGHT_SPREAD_M)]
         eyes = eye + np.cumsum(rng.normal(0.0, ANCHOR_GLANCE_STEP_M / 2, (n_frames, 3)), axis=0) * [1, 1, 0.3]
-        if all(_clear_line(model, data, centre + 0.01 * normal, e) for e in eyes):
+        if all(clear_line_of_sight(model, data, centre + 0.01 * normal, e) for e in eyes):
             return np.array([look_at_opencv(e, centre + rng.normal(0.0, 0.02, 3),
                                             math.radians(rng.normal(0.0, ROLL_JITTER_DEG))) for e in eyes])
     return None
 
 
-def _clear_line(model, data, a: np.ndarray, b: np.ndarray) -> bool:
+def clear_line_of_sight(model, data, a: np.ndarray, b: np.ndarray) -> bool:
     """No visible geometry between points a and b [m] (and b not inside a room wall)."""
     v = b - a
     length = float(np.linalg.norm(v))
