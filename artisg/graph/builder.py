@@ -258,7 +258,8 @@ def scan_anchor_meta(scan, progress: bool = False) -> dict:
     ``{"marker": {...}, "T_world_anchor": [16], "rms_px", ...}``, or ``{"marker": {...}, "error": "..."}``
     when the scan does not see it well enough (demos then cannot be registered through it)."""
     frames = progress_bar(scan.frames, label="anchor  ", enabled=progress)
-    sightings = anchor_sightings((f.color() for f in frames), scan.anchor)
+    sightings = anchor_sightings((f.color() for f in frames), scan.anchor,
+                                 depth_of=lambda k: scan.frames[k].depth_m(), intrinsics=scan.intrinsics)
     try:
         obs = locate_anchor(sightings, np.array([f.T_world_cam for f in scan.frames]), scan.intrinsics, scan.anchor)
     except AnchorNotFound as exc:

@@ -36,6 +36,15 @@ CONSENSUS_M = 0.03  # candidates this close in position ...
 CONSENSUS_DEG = 5.0  # ... and rotation agree [m], [deg]
 LOSS_SCALE_PX = 1.0  # soft-L1 knee of the refinement [px]
 MAX_RMS_PX = 3.0  # a refined pose reprojecting worse than this is refused [px]
+# Edge occlusion (with depth): something in front of the wall just outside a detected edge means that edge
+# may be the occluder's, not the marker's. Samples lie OCCLUDER_BAND (fractions of the side) outside each
+# edge; one is bad when nearer than the marker's plane by OCCLUDER_IN_FRONT_M or without a depth reading
+# (an occluder seen edge-on reads none); an edge with more than OCCLUDED_FRACTION of its in-image samples
+# bad rejects the sighting.
+OCCLUDER_BAND = (0.03, 0.1)  # within the white quiet zone a marker needs around it
+OCCLUDER_IN_FRONT_M = 0.02
+OCCLUDED_FRACTION = 0.15
+MIN_PLANE_SAMPLES = 12
 # The anchor is a large marker: sub-pixel corner refinement is as good as AprilTag's there and ~10x faster.
 ANCHOR_REFINEMENTS = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX, "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG}
 
@@ -189,18 +198,75 @@ def locate_anchor(sightings: dict[int, np.ndarray], T_world_cam: np.ndarray, int
     return AnchorObservation(T, np.array(inliers, dtype=int), len(idx), rms, pos_std, rot_std)
 
 
+def edge_occluded(corners_px: np.ndarray, depth_m: np.ndarray, K: np.ndarray) -> bool:
+    """Whether something stands in front of the wall just outside one of the marker's detected edges.
+
+    The marker's plane is fitted to the depth inside the quad (`corners_px` (4, 2), depth image
+    [m], NaN = no reading, intrinsics `K`); each edge is then probed outside, in OCCLUDER_BAND.
+    A partly hidden marker can still decode, with an occluder's edge standing in for its own:
+    such a sighting has wrong corners. Too little depth inside the quad to fit the plane: False.
+    """
+    c = np.asarray(corners_px, dtype=float)
+    h, w = depth_m.shape
+    Kinv = np.linalg.inv(K)
+
+    def sample(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ij = np.rint(uv).astype(int)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+        z = np.full(len(uv), np.nan)
+        z[ok] = depth_m[ij[ok, 1], ij[ok, 0]]
+        return np.column_stack([uv, np.ones(len(uv))]) @ Kinv.T, z  # rays with z = 1, depths
+
+    s, t = np.meshgrid(np.linspace(0.15, 0.85, 8), np.linspace(0.15, 0.85, 8))
+    s, t = s.ravel()[:, None], t.ravel()[:, None]
+    inside = (1 - s) * (1 - t) * c[0] + s * (1 - t) * c[1] + s * t * c[2] + (1 - s) * t * c[3]
+    rays, z = sample(inside)
+    good = np.isfinite(z) & (z > 0)
+    if good.sum() < MIN_PLANE_SAMPLES:
+        return False
+    P = rays[good] * z[good, None]
+    centroid = P.mean(axis=0)
+    normal = np.linalg.svd(P - centroid)[2][-1]
+    centre = c.mean(axis=0)
+    for i in range(4):
+        a, b = c[i], c[(i + 1) % 4]
+        side = float(np.linalg.norm(b - a))
+        out = np.array([-(b - a)[1], (b - a)[0]]) / max(side, 1e-9)
+        if out @ ((a + b) / 2 - centre) < 0:
+            out = -out
+        f = np.linspace(0.1, 0.9, 9)[:, None]
+        d = np.linspace(*OCCLUDER_BAND, 3)[None, :, None] * side
+        uv = (a + f * (b - a))[:, None, :] + d * out  # (9, 3, 2)
+        rays, z = sample(uv.reshape(-1, 2))
+        denom = rays @ normal
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z_plane = (centroid @ normal) / denom
+        in_image = (uv.reshape(-1, 2) >= 0).all(axis=1) & (uv.reshape(-1, 2)[:, 0] < w) \
+            & (uv.reshape(-1, 2)[:, 1] < h)
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.isfinite(z) & (z > 0)) | (z < z_plane - OCCLUDER_IN_FRONT_M)
+        if in_image.sum() >= 5 and np.mean(bad[in_image]) > OCCLUDED_FRACTION:
+            return True
+    return False
+
+
 def anchor_sightings(images, marker: AnchorMarker, *, stop_after_miss: int | None = None,
-                     refinement: str = "subpix") -> dict[int, np.ndarray]:
+                     refinement: str = "subpix", depth_of=None, intrinsics: PinholeIntrinsics | None = None
+                     ) -> dict[int, np.ndarray]:
     """Detect the marker in an iterable of images; frame index -> corners (4, 2) [px].
 
     With `stop_after_miss`, stop once the marker has been seen and then missed that many
-    frames in a row (a demonstration looks at the anchor only at its start).
+    frames in a row (a demonstration looks at the anchor only at its start). With
+    `depth_of` (frame index -> depth image [m]) and `intrinsics`, a sighting with an
+    occluded edge (`edge_occluded`) is dropped (and counts as a miss).
     """
     detector = AnchorDetector(marker, refinement)
     found: dict[int, np.ndarray] = {}
     misses = 0
     for k, image in enumerate(images):
         c = detector.corners(image)
+        if c is not None and depth_of is not None and edge_occluded(c, depth_of(k), intrinsics.K):
+            c = None
         if c is not None:
             found[k] = c
             misses = 0

@@ -108,7 +108,8 @@ def register_demo(demo, T_world_anchor=None, *, gravity_aligned: bool = True) ->
     T_world_anchor = check_pose(T_world_anchor, "T_world_anchor")
     first_grasp = int(np.flatnonzero(demo.grasped)[0])
     images = (demo.frames[k].color() for k in range(first_grasp))
-    sightings = anchor_sightings(images, demo.anchor, stop_after_miss=ANCHOR_MISS_FRAMES)
+    sightings = anchor_sightings(images, demo.anchor, stop_after_miss=ANCHOR_MISS_FRAMES,
+                                 depth_of=lambda k: demo.frames[k].depth_m(), intrinsics=demo.intrinsics)
     sightings = near_first_sighting(sightings, demo.T_world_cam, ANCHOR_MAX_PATH_M)
     obs = locate_anchor(sightings, demo.T_world_cam, demo.intrinsics, demo.anchor)
     if gravity_aligned:

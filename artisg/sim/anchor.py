@@ -37,6 +37,11 @@ class PlacedAnchor:
     T_world_anchor: np.ndarray
 
 
+def anchor_plate_half_side_m(anchor: PlacedAnchor) -> float:
+    """Half the side of the plate the marker is printed on (marker plus white quiet zone) [m]."""
+    return 0.5 * anchor.marker.side_m / MARKER_FRACTION
+
+
 def scene_anchor(scene: SimScene, design: SphereDesign = DEFAULT_DESIGN) -> PlacedAnchor:
     """The anchor marker of `scene`: DICT_4X4_50 id 40, 0.8 times the plate's side, on the plate's face.
 

@@ -27,11 +27,11 @@ from artisg.atomic import atomic_write_bytes
 from artisg.demo.folder import REGISTRATIONS, DemoWriter
 from artisg.errors import InputError, SceneError
 from artisg.progress import progress as progress_bar
-from artisg.sim.anchor import PlacedAnchor, add_anchor_marker, scene_anchor
+from artisg.sim.anchor import PlacedAnchor, add_anchor_marker, anchor_plate_half_side_m, scene_anchor
 from artisg.sim.ground_truth import ElementTruth, JointTruth
 from artisg.sim.records import closed_data, subtree_bodies
 from artisg.sim.scanner import (DEFAULT_HEIGHT, DEFAULT_WIDTH, EYE_HEIGHT_M, EYE_HEIGHT_SPREAD_M, FOVY_DEG,
-                                VISIBLE_GEOM_GROUPS, ScanRenderer, clear_line_of_sight, look_at_opencv)
+                                VISIBLE_GEOM_GROUPS, ScanRenderer, look_at_opencv, marker_in_sight)
 from artisg.sim.sensor_noise import SensorNoise, apply_color_noise, apply_depth_noise, slam_poses
 from artisg.sim.sim_scene import SimScene
 from artisg.transforms import invert_transform, make_transform, quat_wxyz_from_xyzw
@@ -115,6 +115,7 @@ LATERAL_SWAY_M = 0.01  # at half the step frequency [m]
 SIDE_STEP_M = (0.3, 0.8)
 SIDE_STEP_S = (0.8, 1.2)
 MAX_SIDE_OFFSET_M = 0.9  # from the stand point [m]
+HOLD_REACH_M = 0.9  # a side step ends with the eye at most this far from the hand holding the element [m]
 STEP_CANDIDATES = 32
 STEP_BACK_DEG = 60.0  # a step may turn this far from sideways to backwards (away from the front) [deg]
 SIDE_STEP_FORWARD_M = 0.1  # a step ends at most this much nearer the front than the stand point [m]
@@ -128,6 +129,10 @@ GLANCE_DEG = (45.0, 60.0)  # one glance away during the opening, on top of the h
 GLANCE_S = (0.6, 1.0)
 GAZE_LAG_S = 0.25  # the gaze trails the hand [s]
 GAZE_HAND_WEIGHT = 0.7  # dynamic gaze: this much hand, the rest the task centre [-]
+# From the approach on, the person keeps the hand within this angle of the gaze, except while glancing away:
+# inside the 29 deg vertical half field of view with room for the sphere [deg].
+HAND_IN_VIEW_DEG = 22.0
+HAND_IN_VIEW_PHASES: tuple[str, ...] = ("approach", "hold", "open", "hold_end")
 
 # Rendering truth.
 SPHERE_PIXEL_ID = 1 << 20  # marks the sphere's pixels in the renderer's instance image
@@ -549,8 +554,8 @@ def _anchor_viewpoint(rng, anchor: PlacedAnchor, clearance: _Clearance, model=No
     cands = T[:2, 3] + dist[:, None] * (np.cos(angle)[:, None] * n + np.sin(angle)[:, None] * along)
     free = clearance.distance(cands)
     if model is not None:
-        marker = T[:3, 3] + 0.01 * T[:3, 2]
-        seen = np.array([clear_line_of_sight(model, data, marker, np.r_[c, eye_m]) for c in cands])
+        half = anchor_plate_half_side_m(anchor)
+        seen = np.array([marker_in_sight(model, data, T, half, np.r_[c, eye_m]) for c in cands])
         free = np.where(seen, free, -np.inf)
     ok = np.flatnonzero(free >= BODY_RADIUS_M)
     return cands[int(ok[0])] if len(ok) else cands[int(np.argmax(free))]
@@ -576,8 +581,9 @@ def _side_steps(rng, t: np.ndarray, t0: float, t1: float, stand: np.ndarray, n_f
                 clearance: _Clearance, T_task_tip: np.ndarray, eye_m: float) -> np.ndarray:
     """Body offsets (N, 2) [m] of 1-3 side steps of 0.3-0.8 m between times t0 and t1 (dynamic view).
 
-    Each step goes to a free spot from which the sphere of the task tip pose at the step's end
-    (`T_task_tip` (N, 4, 4)) is seen best; random among equally good ones, which follows the hand."""
+    Each step goes to a free spot within HOLD_REACH_M of the hand (it keeps holding on) from which the
+    sphere of the task tip pose at the step's end (`T_task_tip` (N, 4, 4)) is seen best; random among
+    equally good ones, which follows the hand."""
     lateral = np.array([-n_front[1], n_front[0]])
     basis = np.array([lateral, n_front[:2]])
     span = t1 - t0
@@ -606,6 +612,10 @@ def _side_steps(rng, t: np.ndarray, t0: float, t1: float, stand: np.ndarray, n_f
             continue
         cand = cand[ok]
         eye = np.column_stack([stand + cand @ basis, np.full(len(cand), eye_m)])
+        held = np.linalg.norm(eye - T_task_tip[k_end, :3, 3], axis=1) <= HOLD_REACH_M  # still holding on
+        if not held.any():
+            continue
+        cand, eye = cand[held], eye[held]
         score = _view_score(eye, T_task_tip[k_end][None])[:, 0]
         target = cand[int(rng.choice(np.flatnonzero(score >= score.max() - STAND_SCORE_SLACK)))]
         offset += min_jerk((t - start) / dur)[:, None] * ((target - here) @ basis)
@@ -696,6 +706,7 @@ def _camera_poses(rng, view: str, line: _Timeline, fps: float, body: np.ndarray,
     yaw_off, pitch_off = np.radians(gaze_deg) * jitter[:, 0], np.radians(gaze_deg) * jitter[:, 1]
     roll = np.radians(np.where(task, STATIC_SWAY_DEG, WALK_ROLL_DEG)) * jitter[:, 2]
     gaze = np.array(look, dtype=float)
+    glance = np.zeros(n)
     if view == "dynamic":
         eye += (HEAD_JITTER_M * ramp)[:, None] * _smooth(rng, n, corr, 3)
         hand = tip[:, :3, 3].copy()
@@ -715,6 +726,8 @@ def _camera_poses(rng, view: str, line: _Timeline, fps: float, body: np.ndarray,
         head = _smooth(rng, n, corr, 2)
         pitch_off = pitch_off + ramp * np.radians(HEAD_PITCH_DEG) * head[:, 0]
         roll = roll + ramp * np.radians(HEAD_ROLL_DEG) * head[:, 1]
+    keep_hand = line.is_in(HAND_IN_VIEW_PHASES) & (glance <= 0.0)
+    max_off = np.radians(HAND_IN_VIEW_DEG)
     cam = np.empty((n, 4, 4))
     for k in range(n):
         f = gaze[k] - eye[k]
@@ -722,8 +735,20 @@ def _camera_poses(rng, view: str, line: _Timeline, fps: float, body: np.ndarray,
         side = np.cross(f, Z)
         if np.linalg.norm(side) > 1e-9:
             f = Rotation.from_rotvec(-pitch_off[k] * side / np.linalg.norm(side)).apply(f)
+        if keep_hand[k]:
+            f = _within_angle(f, tip[k, :3, 3] - eye[k], max_off)
         cam[k] = look_at_opencv(eye[k], eye[k] + f, float(roll[k]))
     return cam
+
+
+def _within_angle(f: np.ndarray, to: np.ndarray, max_rad: float) -> np.ndarray:
+    """Unit direction `f` (3,) turned towards `to` (3,) just enough to be within `max_rad` [rad] of it."""
+    h = to / np.linalg.norm(to)
+    angle = math.acos(float(np.clip(f @ h, -1.0, 1.0)))
+    axis = np.cross(f, h)
+    if angle <= max_rad or np.linalg.norm(axis) < 1e-12:
+        return f
+    return Rotation.from_rotvec((angle - max_rad) * axis / np.linalg.norm(axis)).apply(f)
 
 
 def _check_choice(name: str, value, allowed) -> None:
@@ -810,6 +835,9 @@ def plan_demo(scene: SimScene, element_id: str, *, view: str = "dynamic", regist
         body = body + _side_steps(rng_head, t, line.begin["reach"], t[-1], stand, n_front, clearance, T_task_tip,
                                   eye_task)
     eye_h = eye_stand + (eye_task - eye_stand) * min_jerk(line.tau("reach"))
+    # While opening, the person bends as far as the hand goes below where it took hold (a dishwasher door).
+    grasp_z = np.array([kin.T_world_grasp(float(v))[2, 3] for v in q])
+    eye_h = np.maximum(np.minimum(eye_h, eye_h - np.maximum(0.0, grasp_z[0] - grasp_z)), MIN_EYE_HEIGHT_M)
     if registration == "anchor":
         a_centre = anchor.T_world_anchor[:3, 3]
         look = a_centre + (focus - a_centre) * walk_s[:, None]

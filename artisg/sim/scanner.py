@@ -22,7 +22,7 @@ from artisg.atomic import atomic_write_bytes
 from artisg.errors import InputError
 from artisg.progress import progress as progress_bar
 from artisg.scan.folder import ScanWriter
-from artisg.sim.anchor import scene_anchor, with_anchor_marker
+from artisg.sim.anchor import anchor_plate_half_side_m, scene_anchor, with_anchor_marker
 from artisg.sim.records import closed_data, subtree_bodies
 from artisg.sim.sensor_noise import SensorNoise, apply_color_noise, apply_depth_noise, slam_poses
 from artisg.sim.sim_scene import SimScene
@@ -70,6 +70,7 @@ ANCHOR_GLANCE_DISTANCE_M = (0.8, 1.2)  # eye to marker, horizontally [m]
 ANCHOR_GLANCE_ANGLE_DEG = 25.0  # off the marker normal, either side, at most [deg]
 ANCHOR_GLANCE_STEP_M = 0.05  # head moves between glance keyframes [m]
 ANCHOR_GLANCE_CANDIDATES = 24
+MARKER_SIGHT_STANDOFF_M = 0.01  # sight lines end this far in front of the wall [m]
 SEGMENTER_NOTE = ("object-instance ids stand in for a trained 3D instance segmenter's output; "
                   "in this simulated scan they come from the renderer's segmentation and are ideal")
 Z = np.array([0.0, 0.0, 1.0])
@@ -319,9 +320,10 @@ def _orbit(scene: SimScene, n_frames: int, rng: np.random.Generator) -> Walk:
 
 
 def plan_anchor_glance(scene: SimScene, T_world_anchor: np.ndarray, n_frames: int,
-                       rng: np.random.Generator) -> np.ndarray | None:
+                       rng: np.random.Generator, half_side_m: float = 0.0) -> np.ndarray | None:
     """True camera poses (n_frames, 4, 4) of a person standing in front of the anchor marker and looking at
-    it, or None when no candidate viewpoint has a clear line of sight (checked by ray casting)."""
+    it, or None when no candidate viewpoint sees the whole marker (its centre and the corners of a square
+    `half_side_m` [m] about it, checked by ray casting)."""
     model = scene.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -334,10 +336,22 @@ def plan_anchor_glance(scene: SimScene, T_world_anchor: np.ndarray, n_frames: in
         xy = centre[:2] + dist * (math.cos(angle) * n_xy + math.sin(angle) * side)
         eye = np.r_[xy, EYE_HEIGHT_M + rng.uniform(-EYE_HEIGHT_SPREAD_M, EYE_HEIGHT_SPREAD_M)]
         eyes = eye + np.cumsum(rng.normal(0.0, ANCHOR_GLANCE_STEP_M / 2, (n_frames, 3)), axis=0) * [1, 1, 0.3]
-        if all(clear_line_of_sight(model, data, centre + 0.01 * normal, e) for e in eyes):
+        if all(marker_in_sight(model, data, T_world_anchor, half_side_m, e) for e in eyes):
             return np.array([look_at_opencv(e, centre + rng.normal(0.0, 0.02, 3),
                                             math.radians(rng.normal(0.0, ROLL_JITTER_DEG))) for e in eyes])
     return None
+
+
+def marker_in_sight(model, data, T_world_marker: np.ndarray, half_side_m: float, eye: np.ndarray) -> bool:
+    """A wall marker (centre at T_world_marker, z out of the wall) is wholly in sight from `eye` [m]:
+    clear lines of sight to its centre and to the four corners of the square `half_side_m` [m] about it,
+    each taken MARKER_SIGHT_STANDOFF_M in front of the wall. A marker with a hidden corner is still
+    detected, but its corners are then wrong."""
+    T = np.asarray(T_world_marker, dtype=float)
+    x, y, z = T[:3, 0], T[:3, 1], T[:3, 2]
+    offsets = [(0.0, 0.0)] + ([(sx, sy) for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)] if half_side_m > 0 else [])
+    return all(clear_line_of_sight(model, data, T[:3, 3] + half_side_m * (sx * x + sy * y)
+                                   + MARKER_SIGHT_STANDOFF_M * z, eye) for sx, sy in offsets)
 
 
 def clear_line_of_sight(model, data, a: np.ndarray, b: np.ndarray) -> bool:
@@ -495,7 +509,8 @@ def scan_scene(scene: SimScene, out_dir: str | os.PathLike, *, n_frames: int = D
     anchor = scene_anchor(scene) if scene.anchor_pose_world is not None else None
     glance = None
     if anchor is not None and n_frames >= ANCHOR_GLANCE_MIN_SCAN:
-        glance = plan_anchor_glance(scene, anchor.T_world_anchor, ANCHOR_GLANCE_FRAMES, rng_glance)
+        glance = plan_anchor_glance(scene, anchor.T_world_anchor, ANCHOR_GLANCE_FRAMES, rng_glance,
+                                    anchor_plate_half_side_m(anchor))
     walk = plan_walk(scene, n_frames - (0 if glance is None else len(glance)), rng_walk)
     if glance is not None:
         walk = _prepend(glance, walk)

@@ -246,7 +246,9 @@ def filter_poses(t: np.ndarray, T_meas: np.ndarray, cov_meas: np.ndarray, *,
         params: noise model and gate.
         smooth: also run the Rauch-Tung-Striebel backward pass (offline use).
 
-    Frames before the first accepted measurement take its pose ("predicted"). Raises
+    Frames before the first accepted measurement take its pose ("predicted"); with `smooth`, so do
+    frames after the last one (a hand is more likely to have stopped than to go on at its last
+    velocity; their position std still grows). Raises
     InputError on bad shapes or when no frame has a measurement.
     """
     t = np.asarray(t, dtype=float)
@@ -289,6 +291,9 @@ def filter_poses(t: np.ndarray, T_meas: np.ndarray, cov_meas: np.ndarray, *,
         pos_std[k] = np.sqrt(np.trace(states[k].P[:3, :3]) / 3.0)
     out[:first] = out[first]
     pos_std[:first] = pos_std[first]
+    if smooth:  # offline: after the last accepted measurement hold its pose rather than extrapolate a velocity
+        last = int(np.flatnonzero(status == STATUS_MEASURED)[-1])
+        out[last + 1:] = out[last]
     return FilteredTrack(out, status.astype(str), d2, np.array(restarts, dtype=int), pos_std)
 
 
