@@ -180,3 +180,36 @@ def test_scan_glances_at_the_anchor_and_the_graph_records_its_pose(scene, tmp_pa
     assert len(meta["frames"]) >= ANCHOR_GLANCE_FRAMES // 2
     T = anchor_pose_from_meta({"anchor": meta})
     assert np.linalg.norm(T[:3, 3] - scene.anchor_pose_world[:3, 3]) < SCAN_ANCHOR_POS_TOL_M
+
+
+def _wall_depth(T_world_cam, T_world_anchor, occluder=None):
+    """Planar depth [m] of the wall x = 0 seen from T_world_cam; `occluder` (u0, u1) columns read
+    `occluder_depth` instead (a float: nearer geometry; NaN: no reading)."""
+    T_cw = np.linalg.inv(T_world_cam)
+    u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
+    rays_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, float)], -1)
+    R_wc, o = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    n, p0 = T_world_anchor[:3, 2], T_world_anchor[:3, 3]
+    z = ((p0 - o) @ n) / (rays_cam @ (R_wc.T @ n))  # ray depth along the camera z to the wall plane
+    if occluder is not None:
+        (u0, u1), depth = occluder
+        z[:, u0:u1] = depth
+    return z
+
+
+def test_a_sighting_with_an_occluded_edge_is_dropped():
+    from artisg.registration.anchor_pose import edge_occluded
+
+    rng = np.random.default_rng(7)
+    T_wa = _wall_anchor()
+    cam = _views(T_wa, 1, rng)[0]
+    corners = _project(cam, T_wa, rng, noise_px=0.0)
+    clear = _wall_depth(cam, T_wa)
+    assert not edge_occluded(corners, clear, K.K)
+    right = int(corners[:, 0].max()) + 1  # something stands just right of the marker's right edge
+    near = float(np.nanmedian(clear)) - 0.2
+    assert edge_occluded(corners, _wall_depth(cam, T_wa, ((right, right + 40), near)), K.K)
+    assert edge_occluded(corners, _wall_depth(cam, T_wa, ((right, right + 40), np.nan)), K.K)  # seen edge-on
+    far_off = right + 40  # an object beyond the quiet zone does not count
+    assert not edge_occluded(corners, _wall_depth(cam, T_wa, ((far_off, far_off + 40), near)), K.K)
+    assert not edge_occluded(corners, np.full((K.height, K.width), np.nan), K.K)  # no depth: cannot judge

@@ -38,6 +38,10 @@ ANCHOR_ROT_TOL_DEG = 0.5
 GRASP_SLACK_M = 0.01  # tip to the element's grasp point, beyond back-off and tremor
 STATIC_PATH_MAX_M = 0.05  # camera path length while grasping, static view
 DYNAMIC_PATH_MIN_M = 0.3
+HAND_VIEW_SLACK_DEG = 1.0  # head roll and the sphere's offset from the tip, beyond dm.HAND_IN_VIEW_DEG
+GLANCE_MAX_S = 1.2  # the one glance away (dm.GLANCE_S at most 1 s) and its ramps
+NEAR_HAND_M = 1.0  # median eye-to-tip distance while holding a low drop-down door (arm's length)
+BEND_MIN_M = 0.15  # the eye goes at least this much lower as a dishwasher door comes down
 
 
 def _T(pose: dict) -> np.ndarray:
@@ -153,6 +157,23 @@ def test_dynamic_view_keeps_the_sphere_mostly_but_not_always_in_view(tabletop):
         plan = plan_demo(tabletop, TABLETOP_DRAWER, view="dynamic", rng=np.random.default_rng(seed))
         fractions.append(dm._sphere_in_view(plan, 640, 480)[plan.grasped].mean())
     assert min(fractions) > 0.6 and min(fractions) < 1.0
+
+
+def test_person_keeps_the_hand_in_view_except_one_glance_bends_and_stays_within_reach(kitchen):
+    for seed in range(3):
+        plan = plan_demo(kitchen, "dishwasher_0/handle_0", view="dynamic", rng=np.random.default_rng(seed))
+        keep = np.isin(plan.phase, dm.HAND_IN_VIEW_PHASES)
+        eye, f = plan.T_world_cam[:, :3, 3], plan.T_world_cam[:, :3, 2]
+        h = plan.T_world_tip[:, :3, 3] - eye
+        off = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", f, h) / np.linalg.norm(h, axis=1), -1, 1)))
+        away = np.flatnonzero(keep & (off > dm.HAND_IN_VIEW_DEG + HAND_VIEW_SLACK_DEG))
+        if len(away):
+            assert np.all(np.diff(away) == 1), "the hand leaves the view more than once"
+            assert len(away) / plan.fps <= GLANCE_MAX_S
+        g = plan.grasped
+        assert np.median(np.linalg.norm(h[g], axis=1)) <= NEAR_HAND_M
+        first = int(np.flatnonzero(g)[0])
+        assert eye[first, 2] - eye[g][:, 2].min() >= BEND_MIN_M
 
 
 def test_elements_are_named_by_id_or_object(kitchen):

@@ -37,6 +37,7 @@ JUMP_TOL_RAD = np.deg2rad(3.0)  # largest frame-to-frame rotation of the output 
 OUTLIER_POS_TOL_M = 0.008  # worst error vs truth with an outlier in 2 mm noise (4 sigma)
 GAP_FORWARD_TOL_M = 0.12  # forward prediction after 1 s without measurements; the tip moves 9 cm meanwhile
 GAP_SMOOTH_TOL_M = 0.02  # smoothed (interpolated) through the same gap; measured 14 mm
+HELD_FORWARD_MOVES_M = 0.02  # the online filter still runs on after the track is lost (it cannot know)
 FOLLOW_TOL_M = 0.002  # after a persistent 30 cm offset the track follows the new measurements
 NOISY_MOVE_RATIO = 0.6  # a 10x noisier PnP pose (100x covariance) moves the estimate at most this much as far
 RENDER_TIP_MEDIAN_TOL_M = 0.002  # tracked tip vs truth on rendered 640x480 frames
@@ -156,6 +157,21 @@ def test_one_second_gap_is_coasted():
     assert np.max(_pos_err(fwd.T_world[gap], T[gap])) < GAP_FORWARD_TOL_M
     assert np.max(_pos_err(smo.T_world[gap], T[gap])) < GAP_SMOOTH_TOL_M
     assert np.all(np.diff(fwd.position_std[gap]) > 0)  # uncertainty grows while coasting
+
+
+def test_smoothed_track_holds_the_last_measured_pose_instead_of_extrapolating():
+    rng = np.random.default_rng(5)
+    t, T = _door_track(150)
+    Tm, cov = _noisy(T, rng)
+    lost = slice(70, None)  # the sphere is lost while the tip is still moving fast
+    Tm[lost] = np.nan
+    cov[lost] = np.nan
+    fwd = filter_poses(t, Tm, cov, smooth=False)
+    smo = filter_poses(t, Tm, cov, smooth=True)
+    last = 69
+    assert np.allclose(smo.T_world[lost], smo.T_world[last])  # held, not run on at the last velocity
+    assert np.linalg.norm(fwd.T_world[-1, :3, 3] - fwd.T_world[last, :3, 3]) > HELD_FORWARD_MOVES_M  # online: predicts
+    assert np.all(smo.status[lost] == STATUS_PREDICTED)
 
 
 def test_noisier_measurement_moves_the_estimate_less():
