@@ -195,3 +195,153 @@ def test_rerun_spawn_streams_instead_of_writing_an_rrd(logs, demo_dir, capsys, m
     assert run.read_result()["result"]["n_frames"] == 10 and run.log_path.is_file()
     assert main(["--no-record", "--rerun-spawn", "track", str(demo_dir)]) == 2
     assert "exclude each other" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------ demo, memory, refine, eval
+
+DEMO_FPS = 5  # a tiny demonstration: 96x72 at 5 Hz, 0.5 s of opening
+DEMO_SIZE = (96, 72)
+DEMO_ENTITIES = {"/__properties", "/world", "/demo_slam", "/demo_slam/camera", "/demo_slam/camera/image",
+                 "/demo_slam/camera_path", "/demo/grasped", "/demo/info"}
+
+
+def test_demo_command_records_the_folders_images_slam_poses_and_grasp_flags(logs, tmp_path, monkeypatch, capsys):
+    from artisg.demo import load_demo
+    from artisg.recording.demo import IMAGE_STRIDE
+    from artisg.recording.readback import component_rows
+    from artisg.sim import demonstrator as dm
+
+    real = dm.demonstrate
+
+    def tiny(scene, out, **kw):
+        return real(scene, out, **{**kw, "fps": DEMO_FPS, "width": DEMO_SIZE[0], "height": DEMO_SIZE[1]})
+
+    monkeypatch.setattr(dm, "demonstrate", tiny)
+    assert main(["demo", "tabletop", "--element", "drawer_0/handle_0", "--view", "static", "--duration", "0.5",
+                 "--out", str(tmp_path / "demo"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    [run] = list_runs()
+    assert run.command == "demo" and run.read_result()["result"] == doc
+    assert "drawer_0/handle_0" in run.read_result()["summary"]
+    demo = load_demo(tmp_path / "demo")
+    n = len(demo.frames)
+    c = read_recording(run.recording_path)
+    assert c["/demo_slam/camera"].rows == {FRAME: n}
+    assert c["/demo_slam/camera/image"].rows == {FRAME: len(range(0, n, IMAGE_STRIDE))}
+    assert "Pinhole:image_from_camera" in c["/demo_slam/camera/image"].components
+    assert c["/demo/grasped"].rows == {FRAME: n} and c["/demo/info"].static_rows == 1
+    # the camera poses are the folder's SLAM poses, not the simulator's true ones
+    logged = component_rows(run.recording_path, "/demo_slam/camera", "Transform3D:translation", FRAME)
+    assert np.allclose([v[0] if np.ndim(v) == 2 else v for v in logged.values()], demo.T_world_cam[:, :3, 3],
+                       atol=1e-6)
+    grasped = component_rows(run.recording_path, "/demo/grasped", "Scalars:scalars", FRAME)
+    assert [v[0] for v in grasped.values()] == demo.grasped.astype(float).tolist()
+    assert set(c) == DEMO_ENTITIES  # nothing beyond the folder's content
+
+
+def test_refine_command_records_the_refined_graph_and_each_tracked_path(logs, demo_dir, tmp_path, capsys):
+    from conftest import make_graph
+
+    from artisg.memory import save_graph
+
+    save_graph(make_graph(), tmp_path / "g.npz")
+    assert main(["refine", str(tmp_path / "g.npz"), str(demo_dir), "--out", str(tmp_path / "r.npz"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    [run] = list_runs()
+    assert run.command == "refine" and run.read_result()["result"] == doc
+    [decision] = doc["decisions"]
+    c = read_recording(run.recording_path)
+    assert c["/graph/summary"].static_rows == 1 and c["/refine/decisions"].static_rows == 1
+    assert any(p.startswith("/world/graph/objects/") for p in c)
+    assert c["/world/refine/trajectories"].static_rows == 1 and c["/world/refine/contacts"].static_rows == 1
+    assert decision["action"] == "created"  # the test demo is far from the graph's elements: a new node
+    assert f"/world/graph/elements/{decision['node_id']}" in c  # the refined graph holds it
+
+
+def test_memory_command_records_the_graph_before_and_after_refinement(logs, tmp_path, monkeypatch, capsys):
+    from conftest import make_graph
+
+    from artisg.memory.refine import RefineDecision
+    from artisg.sim import memory_builder
+    from artisg.sim.memory_builder import MemoryBuild
+
+    built = make_graph()
+    del built.elements["microwave_0/edge_0"]  # what the demonstration found: not in the scan's graph
+    decision = RefineDecision("demos/00_microwave_0", "created", "microwave_0/edge_0", "microwave_0", 0.2, 0.3,
+                              "cabinet_0/handle_0", "revolute", 0.9)
+    fake = MemoryBuild(make_graph(), built, (decision,), ({"element": "microwave_0/edge_0", "n_frames": 90},),
+                       {"scan": 1.0})
+    monkeypatch.setattr(memory_builder, "build_memory", lambda scene, **kw: fake)  # no rendering here
+    assert main(["memory", "tabletop", "--out", str(tmp_path / "m.npz"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    [run] = list_runs()
+    assert run.command == "memory" and run.read_result()["result"] == doc and "1 demonstrations" in \
+        run.read_result()["summary"]
+    c = read_recording(run.recording_path)
+    assert "/world/graph/elements/microwave_0/edge_0" in c
+    assert "/world/graph_built/elements/microwave_0/edge_0" not in c
+    assert "/world/graph_built/elements/cabinet_0/handle_0" in c
+    assert c["/graph/summary"].static_rows == 1 and c["/graph_built/summary"].static_rows == 1
+    assert c["/world/graph/trajectories"].static_rows == 1  # the demonstrated (tracked) tip paths
+    assert c["/refine/decisions"].static_rows == 1
+
+
+def test_eval_graph_records_scores_per_scene_on_the_case_timeline(logs, capsys):
+    from artisg.recording import CASE
+    from artisg.recording.readback import component_rows
+
+    assert main(["eval", "graph", "--scenes", "tabletop", "--seeds", "0", "1", "--variants", "artisg",
+                 "--frames", "8", "--encoder", "hashing", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    [run] = list_runs()
+    assert run.command == "eval-graph" and run.read_result()["result"] == report
+    assert "elements R" in run.read_result()["summary"]
+    header, printed = run.log_path.read_text().split("\n", 1)
+    assert header.startswith("$ artisg ") and json.loads(printed) == report  # the plain-text log: what was printed
+    c = read_recording(run.recording_path)
+    for key, group in (("recall", "elements_visible"), ("precision", "elements_visible"), ("r_at_1", "queries")):
+        assert c[f"/eval/graph/{key}/artisg"].rows == {CASE: 2}
+        logged = component_rows(run.recording_path, f"/eval/graph/{key}/artisg", "Scalars:scalars", CASE)
+        assert [v[0] for v in logged.values()] == pytest.approx(
+            [case["variants"]["artisg"][group][key] for case in report["cases"]])
+    assert c["/eval/graph/case"].rows == {CASE: 2} and c["/eval/graph/summary"].static_rows == 1
+
+
+def _tracking_case(index, joint_type, condition, t_err, error=None):
+    scores = {"type_ok": error is None, "t_err_cm": t_err, "theta_err_deg": None if error else 2.0 + index,
+              "d_err_cm": 1.5 if joint_type == "revolute" and not error else None, "error": error}
+    return {"index": index, "family": "kitchen", "seed": index, "element_id": f"cabinet_0/handle_{index}",
+            "object_kind": "cabinet", "joint_type": joint_type, "condition": condition,
+            "scores": {"artisg": scores}}
+
+
+def test_eval_tracking_records_errors_per_case_on_the_case_timeline(logs, monkeypatch, capsys):
+    from artisg.eval import tracking_suite
+    from artisg.recording import CASE
+    from artisg.recording.readback import component_rows
+
+    cases = [_tracking_case(0, "prismatic", "static", 0.8), _tracking_case(1, "revolute", "static", 1.2),
+             _tracking_case(2, "revolute", "dynamic", None, error="TrackingError: no frame shows the sphere")]
+    report = {"settings": {"n_per_type": 1}, "methods": {"artisg": {"static": {"type_accuracy": 1.0}}},
+              "cases": cases}
+    seen = {}
+
+    def fake(n, **kw):  # the suite renders hundreds of demonstrations: its report's shape is what matters here
+        seen.update(kw, n=n)
+        return report
+
+    monkeypatch.setattr(tracking_suite, "run_tracking_suite", fake)
+    assert main(["eval", "tracking", "--n", "1", "--fault-n", "0", "--methods", "artisg", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == report and seen["n"] == 1
+    [run] = list_runs()
+    assert run.command == "eval-tracking" and run.read_result()["result"] == report
+    c = read_recording(run.recording_path)
+    t_err = component_rows(run.recording_path, "/eval/tracking/t_err_cm/artisg", "Scalars:scalars", CASE)
+    assert {k: v[0] for k, v in t_err.items()} == {0: 0.8, 1: 1.2}  # the failed case has no error value
+    assert c["/eval/tracking/theta_err_deg/artisg"].rows == {CASE: 2}
+    assert c["/eval/tracking/d_err_cm/artisg"].rows == {CASE: 1}  # revolute cases only
+    ok = component_rows(run.recording_path, "/eval/tracking/type_ok/artisg", "Scalars:scalars", CASE)
+    assert [v[0] for v in ok.values()] == [1.0, 1.0, 0.0]
+    lines = component_rows(run.recording_path, "/eval/tracking/case", "TextLog:text", CASE)
+    assert len(lines) == 3 and "no frame shows the sphere" in lines[2][0]
+    assert c["/eval/tracking/summary"].static_rows == 1

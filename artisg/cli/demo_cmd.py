@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 # The demo's random streams are drawn from (DEMO_RNG_TAG, demo seed): not the scene's, not the scan's.
@@ -47,6 +48,7 @@ def add_parser(verbs) -> None:
                       help="also write the ground truth (tip and camera poses, joint, visibility) to this JSON file, "
                            "outside the demonstration folder (for evaluators)")
     demo.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
+    add_record_options(demo)
     demo.set_defaults(run=_demo)
 
 
@@ -68,6 +70,9 @@ def _demo(args) -> int:
 
     import numpy as np
 
+    from artisg.cli.run_record import finish_run, open_run
+    from artisg.demo import load_demo
+    from artisg.recording.demo import record_demo
     from artisg.sim.demonstrator import DemoFaults, demonstrate, resolve_element
     from artisg.sim.scene import build_scene
     from artisg.sim.sensor_noise import SensorNoise
@@ -75,16 +80,21 @@ def _demo(args) -> int:
     scene = build_scene(args.scene, seed=args.seed)
     element = resolve_element(scene, element_id=args.element, object_label=args.object)
     faults = DemoFaults.from_names(args.fault)
+    run, recorder = open_run(args, "demo")
     out = demonstrate(scene, args.out, element_id=element.id, view=args.view, registration=args.registration,
                       rng=np.random.default_rng([DEMO_RNG_TAG, demo_seed]), faults=faults,
                       noise=SensorNoise.preset(args.noise), open_duration_s=args.duration,
                       progress=not args.json, truth_path=args.truth)
+    if recorder.enabled:  # what the folder holds, read back as perception reads it (no ground truth)
+        record_demo(recorder, load_demo(out))
+    doc = {"demo": str(out), "scene": args.scene, "seed": args.seed, "demo_seed": demo_seed,
+           "element": element.id, "view": args.view, "registration": args.registration, "noise": args.noise,
+           "faults": sorted(set(args.fault))}
+    if args.truth is not None:
+        doc["truth"] = str(args.truth)
+    finish_run(run, doc, summary=f"{args.scene} seed {args.seed}: {element.id} ({args.view}, {args.registration}) "
+                                 f"-> {out}")
     if args.json:
-        doc = {"demo": str(out), "scene": args.scene, "seed": args.seed, "demo_seed": demo_seed,
-               "element": element.id, "view": args.view, "registration": args.registration, "noise": args.noise,
-               "faults": sorted(set(args.fault))}
-        if args.truth is not None:
-            doc["truth"] = str(args.truth)
         print_json(doc)
     else:
         print(f"{args.scene} (seed {args.seed}): demonstrated {element.id} ({args.view} view, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 # The paper's Table I/II figures (percent) for the row this build corresponds to.
@@ -35,6 +36,7 @@ def add_parser(verbs) -> None:
                    help="keep scans and demonstrations in this existing folder; demonstrations already there are "
                         "reused (default: a temporary folder)")
     g.add_argument("--json", action="store_true", help="print one JSON document")
+    add_record_options(g)
     g.set_defaults(run=_graph)
     t = sub.add_parser("tracking", help="demonstrate, track and score seeded articulated elements (paper Table III)")
     t.add_argument("--n", type=int, default=20, help="demonstrations per joint type and view (default 20)")
@@ -46,6 +48,7 @@ def add_parser(verbs) -> None:
                    help="keep the rendered demonstrations here and reuse them on the next run (default: a temp dir)")
     t.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
+    add_record_options(t)
     t.set_defaults(run=_tracking)
 
 
@@ -60,9 +63,18 @@ def _graph(args) -> int:
     if not 1.0 <= args.demo_fps <= 120.0:
         raise InputError(f"--demo-fps must be in 1..120 Hz, got {args.demo_fps}")
     variants = args.variants or list(DEFAULT_VARIANTS)
+    from artisg.cli.run_record import finish_run, open_run
+    from artisg.recording.eval import record_graph_eval
+
+    run, recorder = open_run(args, "eval-graph")
     report = run_graph_suite(args.scenes, args.seeds, variants=variants, n_frames=args.frames, noise=args.noise,
                              k=args.k, encoder=args.encoder, demo_fps=args.demo_fps, demo_open_s=args.demo_open_s,
                              work_dir=args.work_dir, progress=not args.json)
+    record_graph_eval(recorder, report)
+    e, q = report["elements"], report["queries"]
+    finish_run(run, report, summary=f"{len(report['cases'])} scene(s), {report['variant']}: elements R "
+                                    f"{100 * e['recall']:.1f} P {100 * e['precision']:.1f} %, "
+                                    f"R@1 {100 * q['r_at_1']:.1f} %")
     if args.json:
         print_json(report)
     else:
@@ -80,8 +92,14 @@ def _tracking(args) -> int:
         raise InputError(f"--fault-n must be in 0..--n ({args.n}), got {args.fault_n}")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
+    from artisg.cli.run_record import finish_run, open_run
+    from artisg.recording.eval import record_tracking_eval
+
+    run, recorder = open_run(args, "eval-tracking")
     report = run_tracking_suite(args.n, n_fault_per_type=args.fault_n, methods=args.methods, views=args.views,
                                 work_dir=args.work_dir, workers=args.workers, progress=not args.json)
+    record_tracking_eval(recorder, report)
+    finish_run(run, report, summary=f"{len(report['cases'])} case(s), methods {', '.join(report['methods'])}")
     if args.json:
         print_json(report)
     else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 # Mirrors of artisg.sim.memory_builder / demonstrator constants, so that building the parser imports no renderer.
@@ -34,6 +35,7 @@ def add_parser(verbs) -> None:
                    help="'shared': demos in the scan's SLAM frame; 'anchor': registered by the wall marker")
     p.add_argument("--encoder", default="minilm", help="text encoder: minilm (default), hashing, or none")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
+    add_record_options(p)
     p.set_defaults(run=_memory)
 
 
@@ -52,28 +54,38 @@ def _memory(args) -> int:
         raise InputError(f"--out {args.out} is a folder; give a file path such as graph.npz")
 
     from artisg.cli.graph_cmd import graph_document
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.memory import save_graph
+    from artisg.recording.graph import record_graph
+    from artisg.recording.refine import record_refinement
     from artisg.sim.memory_builder import build_memory
     from artisg.sim.scene import build_scene
 
     scene = build_scene(args.scene, seed=args.seed)
+    run, recorder = open_run(args, "memory")
     result = build_memory(scene, seed=args.seed, n_frames=args.frames, elements=args.elements,
                           work_dir=args.work_dir, encoder=None if args.encoder == "none" else args.encoder,
                           registration=args.registration, demo_fps=args.demo_fps, progress=not args.json)
     save_graph(result.graph, args.out)
+    record_graph(recorder, result.static_graph, root="graph_built")  # the scan's graph, before refinement
+    record_graph(recorder, result.graph)  # refined: the demonstrated trajectories and axes attached
+    record_refinement(recorder, result.decisions)
+    g = result.graph
+    doc = {"graph": str(args.out), "scene": args.scene, "seed": args.seed, "frames": args.frames,
+           "work_dir": None if result.work_dir is None else str(result.work_dir),
+           "timings_s": {k: round(v, 2) for k, v in result.timings_s.items()},
+           "demos": list(result.demos), "decisions": [d.as_dict() for d in result.decisions],
+           **graph_document(g)}
+    n_int = sum(e.source == "interaction" for e in g.elements.values())
+    finish_run(run, doc, summary=f"{args.scene} seed {args.seed}: {len(g.objects)} objects, {len(g.elements)} "
+                                 f"elements ({n_int} by interaction), {len(result.demos)} demonstrations -> {args.out}")
     if args.json:
-        print_json({"graph": str(args.out), "scene": args.scene, "seed": args.seed, "frames": args.frames,
-                    "work_dir": None if result.work_dir is None else str(result.work_dir),
-                    "timings_s": {k: round(v, 2) for k, v in result.timings_s.items()},
-                    "demos": list(result.demos), "decisions": [d.as_dict() for d in result.decisions],
-                    **graph_document(result.graph)})
+        print_json(doc)
         return 0
     from artisg.cli.refine_cmd import decision_text
 
     for demo, d in zip(result.demos, result.decisions):
         print(f"{demo['element']}: " + decision_text(d, result.graph).split(": ", 1)[1])
-    g = result.graph
-    n_int = sum(e.source == "interaction" for e in g.elements.values())
     print(f"wrote {args.out}: {len(g.objects)} objects, {len(g.elements)} elements ({n_int} discovered by "
           f"interaction) in {sum(result.timings_s.values()):.0f} s"
           + ("" if result.work_dir is None else f"; folders in {result.work_dir}"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from artisg.cli.run_record import add_record_options
 from artisg.errors import ArtisgError, InputError
 
 
@@ -22,6 +23,7 @@ def add_parser(verbs) -> None:
                         "(default 0.04)")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_record_options(p)
     p.set_defaults(run=_refine)
 
 
@@ -32,10 +34,13 @@ def _log(args, text: str) -> None:
 
 def _refine(args) -> int:
     from artisg.cli.main import EXIT_BAD_INPUT, print_json
+    from artisg.cli.run_record import finish_run, open_run
     from artisg.demo import load_demo
     from artisg.memory import load_graph, save_graph
     from artisg.memory.evidence import evidence_from_demo
     from artisg.memory.refine import RefineParams, refine_graph
+    from artisg.recording.graph import record_graph
+    from artisg.recording.refine import record_refinement
 
     if not args.out.parent.is_dir():
         raise InputError(f"--out folder {args.out.parent} does not exist")
@@ -53,6 +58,7 @@ def _refine(args) -> int:
         for e in errors:
             sys.stderr.write(f"artisg: error: {e}\n")
         return EXIT_BAD_INPUT
+    run, recorder = open_run(args, "refine")
     tracked = []
     for i, demo in enumerate(demos, 1):
         _log(args, f"[{i}/{len(demos)}] tracking {demo.root}")
@@ -76,15 +82,19 @@ def _refine(args) -> int:
     _log(args, "refining the graph")
     refined, decisions = refine_graph(graph, [t.evidence for t in tracked], params)
     save_graph(refined, args.out)
+    record_graph(recorder, refined)
+    record_refinement(recorder, decisions, [t.evidence.trajectory for t in tracked])
+    doc = {"graph": str(args.out), "input": str(args.graph),
+           "attach_distance_m": params.attach_distance_m,
+           "n_elements": len(refined.elements),
+           "n_attached": sum(d.action == "attached" for d in decisions),
+           "n_created": sum(d.action == "created" for d in decisions),
+           "n_rejected": sum(d.action == "rejected" for d in decisions),
+           "decisions": [{**d.as_dict(), "estimate_error": t.estimate_error} for d, t in zip(decisions, tracked)]}
+    finish_run(run, doc, summary=f"{len(decisions)} demonstration(s): {doc['n_attached']} attached, "
+                                 f"{doc['n_created']} created, {doc['n_rejected']} rejected -> {args.out}")
     if args.json:
-        print_json({"graph": str(args.out), "input": str(args.graph),
-                    "attach_distance_m": params.attach_distance_m,
-                    "n_elements": len(refined.elements),
-                    "n_attached": sum(d.action == "attached" for d in decisions),
-                    "n_created": sum(d.action == "created" for d in decisions),
-                    "n_rejected": sum(d.action == "rejected" for d in decisions),
-                    "decisions": [{**d.as_dict(), "estimate_error": t.estimate_error}
-                                  for d, t in zip(decisions, tracked)]})
+        print_json(doc)
         return 0
     for d in decisions:
         print(decision_text(d, refined))

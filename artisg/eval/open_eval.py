@@ -71,6 +71,61 @@ class OpenResult:
         return d
 
 
+class OpeningProbe:
+    """The simulated robot as the executor sees it, plus the evaluator's reading of one scene joint.
+
+    Every call is forwarded to `world`, so the executor gets the same states and sends the same
+    commands; after each command (one control period) the probe reads the joint's opening from the
+    simulator (ground truth), which the executor never sees. `series()` gives them after execution
+    for ExecutionReport.joint_opening.
+
+    Args:
+        world: the simulated robot (artisg.sim.franka_world.FrankaSimWorld or any object with
+            send_command and joint_position).
+        joint_name: the articulated scene joint, e.g. "microwave_0/door_hinge".
+        closed: its position before execution [rad or m]; openings are measured from it.
+    """
+
+    def __init__(self, world, joint_name: str, closed: float):
+        self._world = world
+        self._joint = joint_name
+        self._closed = float(closed)
+        self._opening: list[float] = []
+        self._read = self._qpos_reader(world, joint_name)
+
+    @staticmethod
+    def _qpos_reader(world, joint_name: str):
+        """A reader of the joint's position: its MuJoCo qpos entry directly (~0.3 us, where joint_position
+        looks the name up each time, ~5 us per control period), else world.joint_position."""
+        world.joint_position(joint_name)  # validates the name
+        model, data = getattr(world, "model", None), getattr(world, "data", None)
+        try:
+            import mujoco
+
+            jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_name)
+            adr = int(model.jnt_qposadr[jid])
+            qpos = data.qpos
+        except (ImportError, TypeError, AttributeError, ValueError, IndexError):
+            return lambda: world.joint_position(joint_name)
+        return lambda: float(qpos[adr])
+
+    def send_command(self, command):
+        state = self._world.send_command(command)
+        self._opening.append(self._read() - self._closed)
+        return state
+
+    def series(self, n: int) -> np.ndarray:
+        """The opening after each of the first `n` control periods [rad or m], shape (n,)."""
+        if len(self._opening) < n:
+            raise ValueError(f"the probe saw {len(self._opening)} control periods, the report has {n}")
+        return np.asarray(self._opening[:n], dtype=float)
+
+    def __getattr__(self, name):  # connect, read_state, stop, control_period_s, ...
+        if name.startswith("_"):  # not found on the probe itself (e.g. while unpickling): not the world's
+            raise AttributeError(name)
+        return getattr(self._world, name)
+
+
 def grasp_travel_m(element: ElementTruth, joint: JointTruth, opening: float) -> float:
     """How far the grasp point travels [m] when `joint` opens by `opening` [rad or m] (arc length)."""
     if joint.type == "prismatic":
@@ -146,7 +201,9 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.opening_target = float(opening_target)
     world = FrankaSimWorld(scene, plan.T_world_base, q_start=plan.trajectory.q[0])
     closed = world.joint_position(joint.name)
-    report = execute(plan.trajectory, world, progress=progress)
+    probe = OpeningProbe(world, joint.name, closed)
+    report = execute(plan.trajectory, probe, progress=progress)
+    report = replace(report, joint_opening=probe.series(len(report.t_s)))
     result.report = report
     opened = max(0.0, world.joint_position(joint.name) - closed)  # joints open with increasing value
     result.opening = float(opened)

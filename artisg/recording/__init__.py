@@ -2,7 +2,8 @@
 
 Importing this package loads neither rerun nor the simulator. Recorder functions live in modules
 named after what they record: artisg.recording.scan.record_scan, .graph.record_graph,
-.tracking.record_tracking, .execution.record_execution / record_open, .rollouts.record_rollouts.
+.demo.record_demo, .tracking.record_tracking, .refine.record_refinement, .execution.record_execution /
+record_open, .rollouts.record_rollouts, .eval.record_graph_eval / record_tracking_eval.
 """
 
 from artisg.recording.recorder import CASE, FRAME, SIM_TIME, NullRecorder, Recorder

@@ -13,7 +13,10 @@ Entities (times in [s] from the first executed period):
     execution/gripper_width_m                         Scalars [m]
     execution/stage                     TextLog at each stage change (approach, pregrasp, grasp, pull, ...)
     execution/outcome                   TextLog at the end: completed, or the reason it stopped
-    execution/opening                   Scalars at the end: the evaluator's reached opening and its target
+    execution/opening/joint             Scalars at SCALAR_RATE_HZ: the articulated joint's opening from its closed
+                                        value [rad or m] (ExecutionReport.joint_opening: the evaluator's ground-truth
+                                        probe; absent when the report has none, e.g. on a real robot)
+    execution/opening/{reached,target}  Scalars at the end: the evaluator's reached opening and its target
     execution/result                    TextDocument: the final result document (JSON), static
 
 Joint scalars are logged at SCALAR_RATE_HZ (the force at the full control rate, so no contact spike is lost).
@@ -80,7 +83,8 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
         recorder: where to log; returns at once when disabled.
         trajectory: the planned JointTrajectory (its T_world_base places the robot).
         report: the executor.execute.ExecutionReport (or any object with its fields t_s, q, qd, q_ref,
-            force_n, gripper_width_m, stage, stage_names, completed, reason, detail).
+            force_n, gripper_width_m, stage, stage_names, completed, reason, detail; and optionally
+            joint_opening, the evaluator's per-period opening of the articulated joint).
         pin_model: a robots.panda.PandaPinocchio to reuse (else one is loaded, ~0.1 s).
         limits: robots.limits.FrankaLimits (default FRANKA_LIMITS).
         hand_force_limit_n: the reflex threshold drawn with the force [N] (default executor.execute.HAND_FORCE_N).
@@ -158,6 +162,9 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
     _scalars(recorder, "execution/force_n/reflex", ends, np.full(2, hand_force_limit_n))
     _scalars(recorder, "execution/tracking_error_rad", ts, np.abs(q_ref[::ss] - q[::ss]).max(axis=1))
     _scalars(recorder, "execution/gripper_width_m", ts, width[::ss])
+    opening = getattr(report, "joint_opening", None)
+    if opening is not None and len(opening) == n:
+        _scalars(recorder, "execution/opening/joint", ts, np.asarray(opening, dtype=float)[::ss])
     # stage changes
     stage = np.asarray(report.stage, dtype=int)
     starts = np.r_[0, np.flatnonzero(np.diff(stage)) + 1]

@@ -1,6 +1,7 @@
 """Scene-graph recording: object and element nodes, edges, articulation axes, demonstrated trajectories, top-k frames.
 
-Entities (static: the graph is one state, not a sequence):
+Entities (static: the graph is one state, not a sequence), for the default root "graph" (another root,
+e.g. "graph_built" for the graph before refinement, replaces "graph" in every path):
     world/graph/objects/<object id>     Points3D, one palette colour per object (sorted ids)
     world/graph/elements/<element id>   Points3D coloured by label kind; Boxes3D around it (white for source
                                         "interaction": discovered by a demonstration, not seen in the scan)
@@ -34,7 +35,7 @@ def _strided(points: np.ndarray) -> np.ndarray:
     return points[:: int(np.ceil(len(points) / MAX_POINTS_PER_NODE))]
 
 
-def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None) -> None:
+def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None, root: str = "graph") -> None:
     """Record `graph` (static entities, listed in the module docstring).
 
     Args:
@@ -42,17 +43,21 @@ def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None) -> None:
         graph: a validated scene graph.
         scan: the artisg.scan.Scan it was built from, to mark each object's top-k frames
             (graph.meta["selected_frames"]); optional.
+        root: the entity name of the graph: world/<root>/... and <root>/summary (one plain name).
     """
     if not recorder.enabled:
         return
+    if not root or "/" in root:
+        raise ValueError(f"record_graph root must be one plain entity name, got {root!r}")
     rr = recorder.rr
+    w = f"world/{root}"
     centroids: dict[str, np.ndarray] = {}
     label_pos, label_text, label_col = [], [], []
     for i, oid in enumerate(sorted(graph.objects)):
         obj = graph.objects[oid]
         color = indexed_color(i)
         if len(obj.points):
-            recorder.log(entity("world/graph/objects", oid),
+            recorder.log(entity(f"{w}/objects", oid),
                          rr.Points3D(_strided(obj.points), colors=color, radii=OBJECT_POINT_RADIUS_M), static=True)
             centroids[oid] = obj.centroid
             label_pos.append(centroids[oid])
@@ -64,7 +69,7 @@ def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None) -> None:
     for eid in sorted(graph.elements):
         el = graph.elements[eid]
         color = label_color(el.label)
-        path = entity("world/graph/elements", eid)
+        path = entity(f"{w}/elements", eid)
         if len(el.points):
             recorder.log(path, rr.Points3D(_strided(el.points), colors=color, radii=ELEMENT_POINT_RADIUS_M),
                          static=True)
@@ -97,22 +102,22 @@ def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None) -> None:
             traj_col.append(color)
             traj_lab.append(f"{eid} demo ({len(el.trajectory)} poses, {el.trajectory.duration:.1f} s)")
     if label_pos:
-        recorder.log("world/graph/labels", rr.Points3D(label_pos, labels=label_text, colors=label_col, radii=0.01,
+        recorder.log(f"{w}/labels", rr.Points3D(label_pos, labels=label_text, colors=label_col, radii=0.01,
                                                        show_labels=True), static=True)
     if edges:
-        recorder.log("world/graph/edges", rr.LineStrips3D(edges, colors=edge_col, radii=0.002), static=True)
+        recorder.log(f"{w}/edges", rr.LineStrips3D(edges, colors=edge_col, radii=0.002), static=True)
     if axes_o:
-        recorder.log("world/graph/axes", rr.Arrows3D(origins=axes_o, vectors=axes_v, colors=axes_col,
+        recorder.log(f"{w}/axes", rr.Arrows3D(origins=axes_o, vectors=axes_v, colors=axes_col,
                                                      labels=axes_lab, radii=0.006), static=True)
     if trajs:
-        recorder.log("world/graph/trajectories", rr.LineStrips3D(trajs, colors=traj_col, labels=traj_lab,
+        recorder.log(f"{w}/trajectories", rr.LineStrips3D(trajs, colors=traj_col, labels=traj_lab,
                                                                  radii=0.004), static=True)
     if scan is not None:
-        _record_topk(recorder, graph, scan)
-    recorder.log("graph/summary", rr.TextDocument(graph.summary()), static=True)
+        _record_topk(recorder, graph, scan, root)
+    recorder.log(f"{root}/summary", rr.TextDocument(graph.summary()), static=True)
 
 
-def _record_topk(recorder: Recorder, graph: SceneGraph, scan) -> None:
+def _record_topk(recorder: Recorder, graph: SceneGraph, scan, root: str) -> None:
     rr = recorder.rr
     selected = graph.meta.get("selected_frames") or {}
     by_frame: dict[int, list[str]] = {}
@@ -121,12 +126,12 @@ def _record_topk(recorder: Recorder, graph: SceneGraph, scan) -> None:
         if not frames:
             continue
         centres = [scan.frames[k].T_world_cam[:3, 3] for k in frames]
-        recorder.log(entity("world/graph/topk", oid),
+        recorder.log(entity(f"world/{root}/topk", oid),
                      rr.Points3D(centres, colors=indexed_color(i), radii=0.02,
                                  labels=[f"{oid} top-{j + 1}: frame {k}" for j, k in enumerate(frames)]), static=True)
         for k in frames:
             by_frame.setdefault(k, []).append(oid)
     for k in sorted(by_frame):
         recorder.set_time(FRAME, sequence=k)
-        recorder.log("graph/topk", rr.TextLog(f"frame {k}: top-k frame of {', '.join(by_frame[k])}"))
+        recorder.log(f"{root}/topk", rr.TextLog(f"frame {k}: top-k frame of {', '.join(by_frame[k])}"))
     recorder.reset_time()

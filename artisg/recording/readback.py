@@ -74,3 +74,23 @@ def _plain(column) -> list:
     if pa.types.is_duration(column.type) or pa.types.is_timestamp(column.type):
         column = column.cast(pa.int64())
     return column.to_pylist()
+
+
+def component_rows(path: str | os.PathLike, entity_path: str, component: str, timeline: str) -> dict:
+    """One component of one entity, per time on `timeline`: {time: value} (the Python value of the row,
+    e.g. a list of [x, y] for "Points2D:positions"; durations in integer nanoseconds). A later row at the
+    same time replaces an earlier one. `entity_path` with a leading "/", as read_recording names them."""
+    from rerun.chunk import RrdReader
+
+    out: dict = {}
+    for chunk in RrdReader(Path(path)).stream().to_chunks():
+        if chunk.entity_path != entity_path:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if component not in names or timeline not in names:
+            continue
+        times = _plain(batch.column(names.index(timeline)))
+        for t, v in zip(times, _plain(batch.column(names.index(component)))):
+            out[t] = v
+    return dict(sorted(out.items()))

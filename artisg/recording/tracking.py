@@ -4,9 +4,12 @@ Entities (on the `frame` timeline unless static):
     world/demo/camera                   Transform3D: the head camera (registered to the world) per frame
     world/demo/camera/image             Pinhole, static; colour (JPEG, 1/IMAGE_DOWNSAMPLE size), every
                                         IMAGE_STRIDE-th frame
-    world/demo/camera/image/markers     LineStrips2D: outlines of the sphere markers facing the camera, reprojected
-                                        with the frame's raw PnP pose (TrackResult keeps no detected corners)
-    world/demo/camera/image/corners     Points2D: their corners
+    world/demo/camera/image/detected/corners    Points2D: the marker corners the detector found in the frame
+                                        (TrackResult.detected_corners_px), in the logged image's pixels
+    world/demo/camera/image/detected/outlines   LineStrips2D: the detected markers' quadrilaterals
+    world/demo/camera/image/reprojected LineStrips2D: outlines of the sphere markers facing the camera, reprojected
+                                        with the frame's raw PnP pose (frames with a pose)
+    (overlays go with the images, every IMAGE_STRIDE-th frame; an empty row clears the previous frame's)
     world/demo/tip/raw                  Points3D: the raw PnP tip position (frames with a pose)
     world/demo/tip/filtered             Points3D: the filtered tip position; quality-coloured
     world/demo/path/raw, .../filtered   the whole raw (Points3D) and filtered (LineStrips3D) tracks, static
@@ -29,7 +32,8 @@ IMAGE_DOWNSAMPLE = 2
 IMAGE_STRIDE = 2  # images of every 2nd frame: decoding one costs ~half a frame's tracking
 JPEG_QUALITY = 80
 AXIS_LENGTH_M = 0.3
-MARKER_COLOR = (0, 255, 0)
+MARKER_COLOR = (0, 255, 0)  # detected corners and outlines
+REPROJECTED_COLOR = (255, 160, 0)  # outlines reprojected with the raw PnP pose
 MIN_VIEW_COSINE = 0.15  # markers seen more obliquely than ~80 deg are rarely detected: not drawn
 
 
@@ -109,7 +113,8 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
                               rr.Points3D.columns(positions=raw[has_raw, :3], colors=np.tile(RAW_COLOR, (m, 1)),
                                                   radii=np.full(m, 0.004)))
     shown = frames[::stride]
-    blobs, quads = [], []
+    detected = getattr(result, "detected_corners_px", None)
+    blobs, quads, found = [], [], []
     for k in shown:
         color = cv2.imread(str(demo.frames[k].color_path), cv2.IMREAD_COLOR)
         if f > 1:
@@ -120,13 +125,15 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
             quads.append(_marker_outlines(demo.sphere_layout, np.linalg.inv(T_world_cam[k]) @ T_world_sphere, K, f))
         else:  # an empty row clears the previous frame's overlay
             quads.append(np.zeros((0, 4, 2)))
+        if detected is not None:
+            px = np.asarray(detected[k], dtype=float).reshape(-1, 4, 2)
+            found.append((px + 0.5) / f - 0.5)  # full-image pixels -> the logged image's
     recorder.send_columns("world/demo/camera/image", FRAME, shown,
                           rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))
-    counts = [len(q4) for q4 in quads]
-    strips = [np.vstack([q4, q4[:1]]) for fq in quads for q4 in fq]
-    corners = np.concatenate([fq.reshape(-1, 2) for fq in quads]) if quads else np.zeros((0, 2))
-    if strips:
-        _send_overlay(recorder, shown, strips, corners, counts)
+    _send_outlines(recorder, "world/demo/camera/image/reprojected", shown, quads, REPROJECTED_COLOR)
+    if found:
+        _send_outlines(recorder, "world/demo/camera/image/detected/outlines", shown, found, MARKER_COLOR)
+        _send_corners(recorder, "world/demo/camera/image/detected/corners", shown, found, MARKER_COLOR)
     recorder.log("world/demo/path/filtered", rr.LineStrips3D([filt], colors=FILTERED_COLOR, radii=0.002,
                                                              labels=["filtered tip"]), static=True)
     if has_raw.any():
@@ -154,12 +161,24 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
                                                     labels=[f"{kind} {rng_:.3f} {unit}"]), static=True)
 
 
-def _send_overlay(recorder: Recorder, shown: np.ndarray, strips: list, corners: np.ndarray, counts: list[int]) -> None:
-    """Marker outlines and corners per shown frame (counts: markers per frame; 0 clears the overlay)."""
+def _send_outlines(recorder: Recorder, path: str, shown: np.ndarray, quads: list[np.ndarray], color) -> None:
+    """Closed marker outlines per shown frame: quads[i] (M_i, 4, 2) pixels; M_i = 0 clears the frame's overlay."""
     rr = recorder.rr
-    recorder.send_columns("world/demo/camera/image/markers", FRAME, shown,
-                          rr.LineStrips2D.columns(strips=strips, colors=np.tile(MARKER_COLOR, (len(strips), 1)),
+    counts = [len(q) for q in quads]
+    strips = [np.vstack([q4, q4[:1]]) for fq in quads for q4 in fq]
+    if not strips:
+        return
+    recorder.send_columns(path, FRAME, shown,
+                          rr.LineStrips2D.columns(strips=strips, colors=np.tile(color, (len(strips), 1)),
                                                   radii=np.full(len(strips), 0.6)).partition(counts))
-    recorder.send_columns("world/demo/camera/image/corners", FRAME, shown,
-                          rr.Points2D.columns(positions=corners, colors=np.tile(MARKER_COLOR, (len(corners), 1)),
-                                              radii=np.full(len(corners), 1.2)).partition([4 * c for c in counts]))
+
+
+def _send_corners(recorder: Recorder, path: str, shown: np.ndarray, quads: list[np.ndarray], color) -> None:
+    """The quads' corners (Points2D) per shown frame; a frame without corners gets an empty row."""
+    rr = recorder.rr
+    corners = np.concatenate([q.reshape(-1, 2) for q in quads])
+    if not len(corners):
+        return
+    recorder.send_columns(path, FRAME, shown,
+                          rr.Points2D.columns(positions=corners, colors=np.tile(color, (len(corners), 1)),
+                                              radii=np.full(len(corners), 1.2)).partition([4 * len(q) for q in quads]))

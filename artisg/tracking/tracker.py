@@ -72,6 +72,10 @@ class TrackResult:
         mahalanobis2: squared Mahalanobis distance to the prediction, NaN without a pose, shape (N,).
         grasped: the demo's grasp flags, shape (N,).
         registration: how the demo's SLAM frame was mapped to the world frame.
+        detected_corners_px: per frame, the detected corners of the layout's markers in full-image
+            pixels (x right, y down; row 4k+j is corner j of the frame's k-th matched marker, cv2.aruco
+            order), shape (4M, 2), (0, 2) when none; None when the tracker did not keep them.
+            Recordings draw them on the head-camera images.
     """
 
     trajectory: Trajectory
@@ -82,6 +86,7 @@ class TrackResult:
     mahalanobis2: np.ndarray
     grasped: np.ndarray
     registration: Registration
+    detected_corners_px: tuple[np.ndarray, ...] | None = None
 
     @property
     def frame(self) -> str:
@@ -188,8 +193,12 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     n_markers = np.zeros(n, dtype=int)
     frames = progress_bar(demo.frames, total=n, label="track", enabled=progress)
     alternatives: dict[int, list[np.ndarray]] = {}
+    no_corners = np.zeros((0, 2))
+    corners_px = [no_corners] * n
     for k, frame in enumerate(frames):
         meas, corr = estimator.estimate(frame.color())
+        if len(corr):
+            corners_px[k] = np.asarray(corr.image_points, dtype=float)
         if meas is None or meas.n_markers < opts.min_markers:
             continue
         T_meas[k], cov[k] = meas.in_world(T_world_cam[k])
@@ -215,7 +224,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
     return TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
-                       np.asarray(demo.grasped, dtype=bool), registration)
+                       np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px))
 
 
 __all__ = ["QUALITY_REF_STD_M", "STATUS_MEASURED", "STATUS_PREDICTED", "STATUS_REJECTED", "TrackOptions",
