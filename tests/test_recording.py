@@ -128,7 +128,8 @@ def test_track_command_records_a_run(logs, demo_dir, capsys):
     assert run.command == "track" and run.has_recording
     result = run.read_result()
     assert result["result"] == doc and "frames measured" in result["summary"]
-    assert run.log_path.read_text().startswith("$ artisg ")
+    assert run.log_path.read_text().startswith(f"$ artisg track {demo_dir} --json\n")  # the argv main() was given
+    assert result["argv"] == ["track", str(demo_dir), "--json"]
     contents = read_recording(run.recording_path)
     assert contents["/world/demo/camera"].rows[FRAME] == 10
     assert contents["/tracking/quality"].rows[FRAME] == 10

@@ -62,6 +62,7 @@ def _version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # what run folders log as the command line
     try:
         return int(args.run(args) or EXIT_OK)
     except ArtisgError as exc:

@@ -40,6 +40,7 @@ class _OpenRun:
     tee_out: TextLogTee | None = None
     tee_err: TextLogTee | None = None
     finished: bool = False
+    argv: list | None = None
 
 
 _OPEN: list[_OpenRun] = []
@@ -77,9 +78,10 @@ def open_run(args, command: str) -> tuple[RunDir | None, Recorder]:
         recorder = Recorder.spawn(command, recording_id=run.path.name)
     else:
         recorder = Recorder.to_file(run.recording_path, command, recording_id=run.path.name)
-    entry = _OpenRun(run, recorder, time.perf_counter())
+    argv = [str(a) for a in getattr(args, "argv", None) or sys.argv[1:]]  # main() keeps the parsed argv
+    entry = _OpenRun(run, recorder, time.perf_counter(), argv=argv)
     entry.log_file = open(run.log_path, "w", encoding="utf-8")
-    entry.log_file.write(f"$ artisg {' '.join(sys.argv[1:])}\n")
+    entry.log_file.write(f"$ artisg {' '.join(argv)}\n")
     entry.stdout, entry.stderr = sys.stdout, sys.stderr
     entry.tee_out = sys.stdout = TextLogTee(sys.stdout, entry.log_file)
     entry.tee_err = sys.stderr = TextLogTee(sys.stderr, entry.log_file)
@@ -102,7 +104,8 @@ def finish_run(run: RunDir | None, result: dict | None, *, summary: str = "") ->
         if entry.run is run:
             entry.finished = True
             if run is not None:
-                run.write_result(result, summary=summary, duration_s=time.perf_counter() - entry.t0)
+                run.write_result(result, summary=summary, duration_s=time.perf_counter() - entry.t0,
+                                 argv=entry.argv)
             return
     if run is not None:
         run.write_result(result, summary=summary)
@@ -124,6 +127,6 @@ def close_runs() -> None:
                 entry.log_file.close()
             if entry.run is not None and not entry.finished:
                 entry.run.write_result(None, summary="no result: the command failed or was interrupted",
-                                       duration_s=time.perf_counter() - entry.t0)
+                                       duration_s=time.perf_counter() - entry.t0, argv=entry.argv)
         if entry.run is not None and entry.run.has_recording and sys.stderr.isatty():
             sys.stderr.write(f"recorded {entry.run.path} (watch it: artisg review {entry.run.path})\n")
