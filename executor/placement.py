@@ -78,6 +78,14 @@ class PlacementGrid:
     heights_m: tuple[float, ...] = (0.0, 0.25, 0.5)
 
 
+# Searched when PlacementGrid() has no base in reach: 0.3-0.9 m out, +-0.75 m along the front, yaw +-0.6 rad,
+# the column up to 0.75 m. A fridge door swinging 80 deg needs the base well to the side of the hinge, clear
+# of the door's sweep, and raised to its handle. Only a fallback: the default's nearer bases time better.
+WIDE_GRID = PlacementGrid(distances_m=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
+                          laterals_m=(-0.75, -0.6, -0.45, -0.3, -0.15, 0.0, 0.15, 0.3, 0.45, 0.6, 0.75),
+                          yaws_rad=(-0.6, -0.3, 0.0, 0.3, 0.6), heights_m=(0.0, 0.25, 0.5, 0.75))
+
+
 @dataclass(frozen=True)
 class Placement:
     """The chosen base pose and its coarse-IK figures.

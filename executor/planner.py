@@ -28,7 +28,7 @@ from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, pl
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import obstacle_boxes
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
-from executor.placement import Placement, PlacementGrid, posture_reference, ranked_bases
+from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
                                demonstrated_pull, path_from_articulation, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
@@ -79,6 +79,7 @@ class PlannerConfig:
     rot_tol_rad: float = ROT_TOL_RAD
     collision: bool = True
     grid: PlacementGrid = field(default_factory=PlacementGrid)
+    fallback_grid: PlacementGrid | None = WIDE_GRID  # searched when `grid` has no base in reach; None: none
 
     def __post_init__(self):
         for name in ("pregrasp_m", "retreat_m", "pull_distance_m", "spacing_m", "safety", "max_tcp_speed_mps",
@@ -366,11 +367,15 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         segments = [("pregrasp", slice(0, na)), ("pull", slice(na - 1, na - 1 + npull)),
                     ("retreat", slice(na + npull - 2, na + npull - 2 + nr))]
         lap("retarget")
-        try:
-            bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=cfg.grid, pos_tol_m=cfg.pos_tol_m,
-                                 rot_tol_rad=cfg.rot_tol_rad)
-        except Unreachable as e:
-            failure = e
+        bases = None
+        for grid in (cfg.grid,) + (() if cfg.fallback_grid is None else (cfg.fallback_grid,)):
+            try:
+                bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=grid, pos_tol_m=cfg.pos_tol_m,
+                                     rot_tol_rad=cfg.rot_tol_rad)
+                break
+            except Unreachable as e:
+                failure = e
+        if bases is None:
             lap("place")
             continue
         lap("place")

@@ -37,6 +37,9 @@ JUMP_TOL_RAD = np.deg2rad(3.0)  # largest frame-to-frame rotation of the output 
 OUTLIER_POS_TOL_M = 0.008  # worst error vs truth with an outlier in 2 mm noise (4 sigma)
 GAP_FORWARD_TOL_M = 0.12  # forward prediction after 1 s without measurements; the tip moves 9 cm meanwhile
 GAP_SMOOTH_TOL_M = 0.02  # smoothed (interpolated) through the same gap; measured 14 mm
+LOST_END_ON_CIRCLE_TOL_M = 0.003  # predicted lost end vs the 0.3 m circle the measured part shows
+LOST_END_GAIN = 0.7  # its worst error vs truth is below this fraction of holding the last pose
+LOST_END_YAW_TOL_DEG = 1.0  # predicted hand heading vs the predicted door angle (they turn together)
 HELD_FORWARD_MOVES_M = 0.02  # the online filter still runs on after the track is lost (it cannot know)
 FOLLOW_TOL_M = 0.002  # after a persistent 30 cm offset the track follows the new measurements
 NOISY_MOVE_RATIO = 0.6  # a 10x noisier PnP pose (100x covariance) moves the estimate at most this much as far
@@ -172,6 +175,35 @@ def test_smoothed_track_holds_the_last_measured_pose_instead_of_extrapolating():
     assert np.allclose(smo.T_world[lost], smo.T_world[last])  # held, not run on at the last velocity
     assert np.linalg.norm(fwd.T_world[-1, :3, 3] - fwd.T_world[last, :3, 3]) > HELD_FORWARD_MOVES_M  # online: predicts
     assert np.all(smo.status[lost] == STATUS_PREDICTED)
+
+
+def test_lost_end_is_predicted_along_the_joint_not_held_or_run_off_along_the_tangent():
+    from artisg.memory.articulation import Trajectory
+    from artisg.tracking.lost_end import complete_lost_end, joint_coordinate
+
+    rng = np.random.default_rng(8)
+    t, T = _door_track(150)  # 0.8 rad on a 0.3 m circle about z through the origin, minimum jerk
+    Tm, cov = _noisy(T, rng, sigma_pos=0.0005, sigma_rot=np.radians(0.2))
+    lost = np.zeros(len(t), bool)
+    lost[100:] = True  # the last 50 frames (1.7 s) out of sight, the door still closing its last 0.1 rad
+    Tm[lost], cov[lost] = np.nan, np.nan
+    smo = filter_poses(t, Tm, cov, smooth=True)
+    measured = smo.status == STATUS_MEASURED
+    poses = np.concatenate([smo.T_world[:, :3, 3], Rotation.from_matrix(smo.T_world[:, :3, :3]).as_quat()], axis=1)
+    evidence = Trajectory(t[~lost], poses[~lost], np.ones((~lost).sum()))
+    grasped = np.ones(len(t), bool)
+    out, changed = complete_lost_end(t, smo.T_world, grasped, measured, evidence, tau_s=1.0)
+    assert changed and np.allclose(out[~lost], smo.T_world[~lost])
+    radius = np.linalg.norm(out[lost, :2, 3], axis=1)
+    assert np.max(np.abs(radius - 0.3)) < LOST_END_ON_CIRCLE_TOL_M  # on the door's circle, not off on a tangent
+    angle = joint_coordinate(out[:, :3, 3], "revolute", np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    assert np.all(np.diff(angle[lost]) >= -1e-9)  # it goes on opening, slowing down
+    held = np.max(_pos_err(smo.T_world[lost], T[lost]))
+    assert np.max(_pos_err(out[lost], T[lost])) < LOST_END_GAIN * held  # nearer the truth than holding
+    yaw = Rotation.from_matrix(out[lost, :3, :3]).as_rotvec()[:, 2]  # the hand turns with the door
+    assert np.max(np.abs(yaw - angle[lost])) < np.radians(LOST_END_YAW_TOL_DEG)
+    none, changed = complete_lost_end(t, smo.T_world, np.zeros(len(t), bool), measured, evidence, tau_s=1.0)
+    assert not changed and np.allclose(none, smo.T_world)  # nothing grasped after the last measurement: unchanged
 
 
 def test_noisier_measurement_moves_the_estimate_less():

@@ -21,6 +21,10 @@ Metrics (per case, then averaged per view and joint type):
   SLAM-to-world transform, i.e. the tracker alone without registration error.
   ``t_err_shape_cm``: the same with the mean offset removed (the path's shape: what the tracker
   itself gets wrong; the offset is SLAM drift on the walk from the anchor plus registration).
+  ``t_err_seen_cm``: ``t_err_cm`` over the grasped frames from the first to the last measured
+  one (the span the camera saw; gaps inside it are interpolated), and ``seen_fraction`` the
+  share of grasped frames in that span. Frames outside it are predictions (a drop-down door
+  ends with the hand under the door, out of sight): ``t_err_cm`` includes them.
 - ``theta_err_deg``: angle between estimated and true axis directions, sign-free.
 - ``d_err_cm`` (revolute): distance from the true axis, at its point nearest the true tip
   path's centroid, to the estimated axis line.
@@ -162,6 +166,7 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     from artisg.baselines.surface_flow import estimate_from_surface_flow
     from artisg.demo import load_demo
     from artisg.tracking import track_demo
+    from artisg.tracking.pose_filter import STATUS_MEASURED
 
     truth = json.loads(Path(truth_path).read_text())
     demo = load_demo(demo_dir)
@@ -175,7 +180,8 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     out: dict[str, dict] = {}
     registration, p1_slam = None, None
     if "artisg" in methods:
-        m = {"type_ok": False, "t_err_cm": math.nan, "t_err_tracking_cm": math.nan, "theta_err_deg": math.nan,
+        m = {"type_ok": False, "t_err_cm": math.nan, "t_err_seen_cm": math.nan, "seen_fraction": math.nan,
+             "t_err_tracking_cm": math.nan, "theta_err_deg": math.nan,
              "d_err_cm": math.nan, "error": None}
         try:
             res = track_demo(demo, T_world_anchor=T_world_anchor)
@@ -187,6 +193,11 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
             err = p - tip_true
             m["t_err_cm"] = 100 * float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
             m["t_err_shape_cm"] = 100 * float(np.sqrt(np.mean(np.sum((err - err.mean(axis=0)) ** 2, axis=1))))
+            measured = np.flatnonzero(res.grasped & (res.status == STATUS_MEASURED))
+            seen = (idx >= measured[0]) & (idx <= measured[-1]) if len(measured) else np.zeros(len(idx), bool)
+            m["seen_fraction"] = float(seen.mean())
+            if seen.any():
+                m["t_err_seen_cm"] = 100 * float(np.sqrt(np.mean(np.sum(err[seen] ** 2, axis=1))))
             T_fix = T_world_slam_true @ np.linalg.inv(registration.T_world_slam)
             p_track = p @ T_fix[:3, :3].T + T_fix[:3, 3]
             m["t_err_tracking_cm"] = 100 * float(np.sqrt(np.mean(np.sum((p_track - tip_true) ** 2, axis=1))))
@@ -238,7 +249,8 @@ def _summarise(rows: list[tuple[TrackingCase, dict]], method: str) -> dict:
         ms = [r[method] for c, r in rows if c.joint_type == jtype and method in r]
         keys = ["t_err_cm", "theta_err_deg"] + (["d_err_cm"] if jtype == "revolute" else [])
         if method == "artisg":
-            keys += ["t_err_shape_cm", "t_err_tracking_cm", "registration_at_element_cm"]
+            keys += ["t_err_seen_cm", "seen_fraction", "t_err_shape_cm", "t_err_tracking_cm",
+                     "registration_at_element_cm"]
         entry = {k: _mean(m.get(k) for m in ms) for k in keys}
         entry["theta_err_deg_max"] = None if not ms else _max(m["theta_err_deg"] for m in ms)
         entry["n"] = len(ms)
@@ -340,7 +352,8 @@ def tracking_table(report: dict) -> str:
     lines.append(f"{'paper ArtiSG':14s} {'dynamic':15s} {f(pp['t_err_cm'])} {f(pp['theta_err_deg'])} "
                  f"{f(pr['t_err_cm'])} {f(pr['theta_err_deg'])} {f(pr['d_err_cm'])} {'-':>7s}")
     if "artisg" in report["methods"]:
-        for key, what in (("t_err_tracking_cm", "true SLAM-to-world registration"),
+        for key, what in (("t_err_seen_cm", "over the span the camera saw"),
+                          ("t_err_tracking_cm", "true SLAM-to-world registration"),
                           ("t_err_shape_cm", "mean offset removed (path shape)")):
             lines.append(f"artisg T_err, {what}, P / R [cm]: " + ", ".join(
                 f"{cond} {f(s['prismatic'][key]).strip()} / {f(s['revolute'][key]).strip()}"

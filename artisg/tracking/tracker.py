@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -19,6 +19,7 @@ from artisg.tracking.pose_filter import (
     continuous_quaternions,
     filter_poses,
 )
+from artisg.tracking.lost_end import complete_lost_end
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
 from robots.tracking_sphere import REFINEMENTS, MarkerLayout
 
@@ -43,6 +44,9 @@ class TrackOptions:
         filter: the Kalman filter's noise model and gate.
         disambiguate: choose each one-marker frame's pose between its two planar solutions by the
             track of the multi-marker frames (two filter passes).
+        complete_lost_end: with `smooth`, predict the grasped frames after the last measurement
+            along the joint the measured part shows (artisg.tracking.lost_end), instead of holding
+            the last pose; they stay "predicted" with quality 0.
     """
 
     refinement: str = "edges"
@@ -50,6 +54,7 @@ class TrackOptions:
     min_markers: int = 1
     filter: PoseFilterParams = field(default_factory=PoseFilterParams)
     disambiguate: bool = True
+    complete_lost_end: bool = True
 
     def __post_init__(self):
         if self.refinement not in REFINEMENTS:
@@ -223,8 +228,25 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     has = np.isfinite(rms)
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
-    return TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
-                       np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px))
+    result = TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
+                         np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px))
+    if opts.smooth and opts.complete_lost_end:
+        result = _complete_lost_end(result, T_world_tip, opts)
+    return result
+
+
+def _complete_lost_end(result: TrackResult, T_world_tip: np.ndarray, opts: TrackOptions) -> TrackResult:
+    """`result` with the grasped frames after the last measurement predicted along the measured span's joint."""
+    try:
+        evidence = result.evidence_trajectory()
+    except TrackingError:
+        return result
+    T, changed = complete_lost_end(result.trajectory.t, T_world_tip, result.grasped,
+                                   result.status == STATUS_MEASURED, evidence, opts.filter.velocity_tau_s)
+    if not changed:
+        return result
+    poses = np.concatenate([T[:, :3, 3], continuous_quaternions(Rotation.from_matrix(T[:, :3, :3]).as_quat())], axis=1)
+    return replace(result, trajectory=Trajectory(result.trajectory.t, poses, result.trajectory.quality))
 
 
 __all__ = ["QUALITY_REF_STD_M", "STATUS_MEASURED", "STATUS_PREDICTED", "STATUS_REJECTED", "TrackOptions",
