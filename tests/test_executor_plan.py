@@ -239,6 +239,18 @@ def test_unreachable_target_raises():
     assert e.value.best_pos_err_m > POS_TOL_M or e.value.n_candidates == 0
 
 
+def test_wide_grid_is_searched_when_the_default_reaches_no_base(cabinet):
+    from executor.placement import PlacementGrid
+    from executor.planner import PlannerConfig
+
+    too_far = PlacementGrid(distances_m=(2.0,), laterals_m=(0.0,), yaws_rad=(0.0,), heights_m=(0.0,))
+    with pytest.raises(Unreachable):
+        plan_open(cabinet, "cabinet", method="memory", seed=SEED,
+                  config=PlannerConfig(grid=too_far, fallback_grid=None))
+    plan = plan_open(cabinet, "cabinet", method="memory", seed=SEED, config=PlannerConfig(grid=too_far))
+    assert plan.check.max_pos_err_m <= POS_TOL_M  # found by the fallback (executor.placement.WIDE_GRID)
+
+
 # --------------------------------------------------------------------------- validation
 
 def test_validation_catches_a_velocity_spike(memory_plan):
