@@ -29,7 +29,7 @@ from artisg.recording.palette import FILTERED_COLOR, JOINT_TYPE_COLORS, RAW_COLO
 from artisg.recording.recorder import FRAME, Recorder
 
 IMAGE_DOWNSAMPLE = 2
-IMAGE_STRIDE = 2  # images of every 2nd frame: decoding one costs ~half a frame's tracking
+IMAGE_STRIDE = 3  # images of every 3rd frame (10 Hz at 30 Hz): decoding one costs ~half a frame's tracking
 JPEG_QUALITY = 80
 AXIS_LENGTH_M = 0.3
 MARKER_COLOR = (0, 255, 0)  # detected corners and outlines
