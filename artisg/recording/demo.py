@@ -18,14 +18,11 @@ from __future__ import annotations
 
 import json
 
-import cv2
 import numpy as np
 
+from artisg.recording.camera_images import IMAGE_DOWNSAMPLE, IMAGE_STRIDE, JPEG_QUALITY, jpeg_frames, log_pinhole
 from artisg.recording.recorder import FRAME, Recorder
 
-IMAGE_DOWNSAMPLE = 2
-IMAGE_STRIDE = 3  # every 3rd frame's image (10 Hz of a 30 Hz stream): decoding and encoding cost ~5 ms each
-JPEG_QUALITY = 80
 CAMERA_PATH_RADIUS_M = 0.003
 CAMERA_PATH_COLOR = (200, 200, 210)
 
@@ -43,16 +40,10 @@ def record_demo(recorder: Recorder, demo, *, image_stride: int = IMAGE_STRIDE,
     if not recorder.enabled:
         return
     rr = recorder.rr
-    f = max(1, int(downsample))
     stride = max(1, int(image_stride))
     k_in = demo.intrinsics
-    K = k_in.K
-    w, h = k_in.width // f, k_in.height // f
-    Ks = np.array([[K[0, 0] / f, 0, (K[0, 2] + 0.5) / f - 0.5], [0, K[1, 1] / f, (K[1, 2] + 0.5) / f - 0.5], [0, 0, 1]])
     recorder.log("demo_slam", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    recorder.log("demo_slam/camera/image", rr.Pinhole(image_from_camera=Ks, resolution=[w, h],
-                                                      camera_xyz=rr.ViewCoordinates.RDF,
-                                                      image_plane_distance=0.2), static=True)
+    f, w, h = log_pinhole(recorder, "demo_slam/camera/image", k_in, downsample)
     T_slam_cam = np.asarray(demo.T_world_cam, dtype=float)
     n = len(demo.frames)
     frames = np.arange(n)
@@ -62,12 +53,7 @@ def record_demo(recorder: Recorder, demo, *, image_stride: int = IMAGE_STRIDE,
                                                           radii=CAMERA_PATH_RADIUS_M, labels=["head camera"]),
                  static=True)
     shown = frames[::stride]
-    blobs = []
-    for k in shown:
-        color = cv2.imread(str(demo.frames[k].color_path), cv2.IMREAD_COLOR)
-        if f > 1:
-            color = cv2.resize(color, (w, h), interpolation=cv2.INTER_AREA)
-        blobs.append(cv2.imencode(".jpg", color, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1].tobytes())
+    blobs = jpeg_frames(demo.frames, shown, f, w, h)
     if blobs:
         recorder.send_columns("demo_slam/camera/image", FRAME, shown,
                               rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(blobs)))

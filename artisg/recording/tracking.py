@@ -21,16 +21,13 @@ Entities (on the `frame` timeline unless static):
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from artisg.recording.camera_images import IMAGE_DOWNSAMPLE, IMAGE_STRIDE, jpeg_frames, log_pinhole
 from artisg.recording.palette import FILTERED_COLOR, JOINT_TYPE_COLORS, RAW_COLOR
 from artisg.recording.recorder import FRAME, Recorder
 
-IMAGE_DOWNSAMPLE = 2
-IMAGE_STRIDE = 3  # images of every 3rd frame (10 Hz at 30 Hz): decoding one costs ~half a frame's tracking
-JPEG_QUALITY = 80
 AXIS_LENGTH_M = 0.3
 MARKER_COLOR = (0, 255, 0)  # detected corners and outlines
 REPROJECTED_COLOR = (255, 160, 0)  # outlines reprojected with the raw PnP pose
@@ -84,15 +81,9 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
     if not recorder.enabled:
         return
     rr = recorder.rr
-    f = max(1, int(downsample))
     stride = max(1, int(image_stride))
-    k_in = demo.intrinsics
-    K = k_in.K
-    w, h = k_in.width // f, k_in.height // f
-    Ks = np.array([[K[0, 0] / f, 0, (K[0, 2] + 0.5) / f - 0.5], [0, K[1, 1] / f, (K[1, 2] + 0.5) / f - 0.5], [0, 0, 1]])
-    recorder.log("world/demo/camera/image", rr.Pinhole(image_from_camera=Ks, resolution=[w, h],
-                                                       camera_xyz=rr.ViewCoordinates.RDF,
-                                                       image_plane_distance=0.2), static=True)
+    K = demo.intrinsics.K
+    f, w, h = log_pinhole(recorder, "world/demo/camera/image", demo.intrinsics, downsample)
     T_world_cam = result.registration.T_world_slam @ demo.T_world_cam
     T_tip_sphere = np.linalg.inv(np.asarray(demo.T_sphere_tip, dtype=float))
     raw = np.asarray(result.raw_poses, dtype=float)
@@ -114,12 +105,9 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
                                                   radii=np.full(m, 0.004)))
     shown = frames[::stride]
     detected = getattr(result, "detected_corners_px", None)
-    blobs, quads, found = [], [], []
+    quads, found = [], []
+    blobs = jpeg_frames(demo.frames, shown, f, w, h)
     for k in shown:
-        color = cv2.imread(str(demo.frames[k].color_path), cv2.IMREAD_COLOR)
-        if f > 1:
-            color = cv2.resize(color, (w, h), interpolation=cv2.INTER_AREA)
-        blobs.append(cv2.imencode(".jpg", color, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1].tobytes())
         if has_raw[k]:
             T_world_sphere = _pose_matrix(raw[k]) @ T_tip_sphere
             quads.append(_marker_outlines(demo.sphere_layout, np.linalg.inv(T_world_cam[k]) @ T_world_sphere, K, f))
