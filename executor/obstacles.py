@@ -13,6 +13,11 @@ EXTENT_PERCENTILES = (0.5, 99.5)
 # Clouds are subsampled (deterministic stride) to at most this many points for the fit.
 MAX_FIT_POINTS = 4000
 FOOTPRINT_ANGLE_STEP_DEG = 1.0
+# Rectangles within this share of the smallest area are near-ties (a cloud showing two faces of a box, an L
+# seen from a corner, fits a diagonal rectangle about as small as the true one); among them the one with most
+# points within FOOTPRINT_BAND_M of its sides wins: its sides are the faces the scan saw.
+FOOTPRINT_AREA_SLACK = 0.15
+FOOTPRINT_BAND_M = 0.03
 MIN_BOX_POINTS = 4
 # Boxes grow by this on every side [m]: scan noise and the arm's mesh approximation.
 DEFAULT_BOX_MARGIN_M = 0.01
@@ -49,13 +54,15 @@ class ObstacleBox:
 
 
 def _footprint_yaw(xy: np.ndarray) -> float:
-    """Yaw [rad] of the minimum-area rectangle around xy [m], in [0, pi/2).
+    """Yaw [rad] of the footprint rectangle around xy (N, 2) [m], in [0, pi/2): the minimum-area one,
+    or among near-ties (FOOTPRINT_AREA_SLACK) the one whose sides hold most points.
 
     The rectangle is aligned with an edge of the convex hull (rotating calipers), so only the
     hull edges' angles are tried; a degenerate hull falls back to a 1-degree sweep.
     """
     from scipy.spatial import ConvexHull, QhullError
 
+    points = np.asarray(xy, dtype=float)
     try:
         hull = xy[ConvexHull(xy).vertices]
         e = np.diff(np.vstack([hull, hull[:1]]), axis=0)
@@ -67,7 +74,14 @@ def _footprint_yaw(xy: np.ndarray) -> float:
     u = xy @ np.stack([c, s])  # (K, A)
     w = xy @ np.stack([-s, c])
     area = np.ptp(u, axis=0) * np.ptp(w, axis=0)
-    return float(thetas[int(np.argmin(area))])
+    near = np.flatnonzero(area <= (1.0 + FOOTPRINT_AREA_SLACK) * area.min())
+    if len(near) == 1 or points is None:
+        return float(thetas[int(np.argmin(area))])
+    pu, pw = points @ np.stack([c[near], s[near]]), points @ np.stack([-s[near], c[near]])  # (N, A')
+    lo_u, hi_u, lo_w, hi_w = u[:, near].min(0), u[:, near].max(0), w[:, near].min(0), w[:, near].max(0)
+    gap = np.minimum(np.minimum(pu - lo_u, hi_u - pu), np.minimum(pw - lo_w, hi_w - pw))  # to the nearest side
+    support = np.mean(gap <= FOOTPRINT_BAND_M, axis=0)
+    return float(thetas[near[int(np.argmax(support))]])
 
 
 def box_from_points(object_id: str, points_world: np.ndarray, margin_m: float = DEFAULT_BOX_MARGIN_M) -> ObstacleBox:

@@ -54,6 +54,9 @@ def test_planning_model_sees_a_box_around_a_link():
     assert pm.clearance(Q_HOME)[0] > 0.05  # only the floor is left, well below the arm
 
 
+FACE_YAW_TOL_DEG = 2.0  # box axes vs the faces a scan saw
+
+
 def test_box_fit_is_oriented_and_conservative():
     rng = np.random.default_rng(0)
     yaw = 0.4
@@ -63,6 +66,18 @@ def test_box_fit_is_oriented_and_conservative():
     np.testing.assert_allclose(np.sort(box.half_extents_m[:2]), [0.2, 0.3], atol=0.01)
     assert box.footprint_distance(np.array([[1.0, 2.0]]))[0] < 0
     assert box.footprint_distance(np.array([[3.0, 2.0]]))[0] == pytest.approx(2.0 - 0.3 * np.cos(yaw) - 0.2 * np.sin(yaw), abs=0.05)
+
+
+def test_box_of_two_faces_seen_from_a_corner_keeps_their_directions():
+    """A scan sees a fridge's front and one side: an L of points whose diagonal rectangle is about as
+    small as the true one; the box must follow the faces (measured: a 43 deg box before)."""
+    rng = np.random.default_rng(1)
+    front = np.column_stack([rng.uniform(0.0, 0.70, 1500), rng.normal(0.0, 0.002, 1500), rng.uniform(0, 1.8, 1500)])
+    side = np.column_stack([rng.normal(0.70, 0.002, 1000), rng.uniform(0.0, 0.65, 1000), rng.uniform(0, 1.8, 1000)])
+    box = box_from_points("fridge", np.vstack([front, side]), margin_m=0.0)
+    yaw = np.degrees(np.arctan2(box.T_world_box[1, 0], box.T_world_box[0, 0])) % 90.0
+    assert min(yaw, 90.0 - yaw) < FACE_YAW_TOL_DEG
+    np.testing.assert_allclose(np.sort(box.half_extents_m[:2]), [0.325, 0.35], atol=0.01)
 
 
 def test_arm_torques_match_the_full_model():
