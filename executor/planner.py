@@ -23,6 +23,7 @@ from artisg.baselines.static_inference import describe_element, estimate_front, 
 from artisg.errors import GraphError, InputError
 from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
+from artisg.validation import check_number
 from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
@@ -84,9 +85,7 @@ class PlannerConfig:
     def __post_init__(self):
         for name in ("pregrasp_m", "retreat_m", "pull_distance_m", "spacing_m", "safety", "max_tcp_speed_mps",
                      "pos_tol_m", "rot_tol_rad"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise InputError(f"planner setting {name} must be > 0, got {v!r}")
+            check_number("PlannerConfig", name, getattr(self, name), positive=True)
         if not 0 < self.safety <= 1:
             raise InputError(f"planner safety factor must be in (0, 1], got {self.safety}")
         if not self.opening_fractions or any(not 0 < f <= 1 for f in self.opening_fractions):

@@ -19,6 +19,7 @@ from artisg.features import TextEncoder, element_motion, element_text, embed_gra
 from artisg.memory.articulation import Articulation, Trajectory
 from artisg.memory.nodes import ElementNode
 from artisg.memory.scene_graph import SceneGraph
+from artisg.validation import check_number
 
 Action = Literal["attached", "created", "rejected"]
 ACTIONS: tuple[str, ...] = ("attached", "created", "rejected")
@@ -125,9 +126,7 @@ class RefineParams:
         if isinstance(q, bool) or not isinstance(q, (int, float)) or not 0 <= q <= 1:
             raise InputError(f"refine parameter min_contact_quality must lie in [0, 1], got {q!r}")
         for name in ("attach_distance_m", "grasp_region_spacing_m", "residual_floor_m", "contact_window_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise InputError(f"refine parameter {name} must be a finite number > 0, got {v!r}")
+            check_number("RefineParams", name, getattr(self, name), positive=True)
         box = np.asarray(self.grasp_region_tip_m, dtype=float)
         if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 1] < box[:, 0]):
             raise InputError(f"grasp_region_tip_m must be ((x0, x1), (y0, y1), (z0, z1)) with lo <= hi [m], "
