@@ -323,10 +323,10 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     Raises:
         TargetNotFound, AmbiguousTarget: retrieval failed.
         Unreachable: no base placement reaches the path.
-        IKFailed: the fine IK misses a pose by more than the tolerance.
+        IKFailed: the fine IK misses a pose by more than the tolerance (from every base tried).
         CollisionError: the joint-space approach hits an obstacle box.
         LimitViolation: the trajectory breaks a limit (it is never returned).
-        PlanningError: toppra or ruckig found no timing.
+        PlanningError: toppra or ruckig found no timing (the pull: from every base tried).
     """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
@@ -397,9 +397,15 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             q_ref = posture_reference(placement, len(T_base_tcp))
             try:
                 track = _solve_ik(ik, q_ref, placement.q_seed, T_base_tcp, segments, rng, cfg)
+                # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
+                # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
+                t_pull = time.perf_counter()
+                pull = time_path(track.q[segments[1][1]], pin_model, safety=cfg.safety,
+                                 max_tcp_speed_mps=cfg.max_tcp_speed_mps)
+                pull_timing_s = time.perf_counter() - t_pull
                 break
-            except IKFailed as e:
-                failure = e
+            except (IKFailed, PlanningError) as e:
+                failure, track = e, None
         lap("ik")
         if track is not None:
             break
@@ -415,7 +421,6 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
     approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg)
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
-    pull = time_path(q_pull, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
     retreat, dev = _line_move(pin_model, q_ret, T_base_tcp[segments[2][1]], RETREAT_LINE_TOL_M, cfg)
     w_open, w_closed = tip.open_width_m, tip.closed_width_m
     traj = assemble([
@@ -427,6 +432,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         ("retreat", retreat, (w_open, w_open)),
     ], T_world_base)
     lap("timing")
+    timings["ik"] -= pull_timing_s  # the pull's timing ran inside the base loop: count it as timing
+    timings["timing"] += pull_timing_s
 
     validation = validate_trajectory(traj, pin_model, q_start=q_start)
     lap("validate")

@@ -30,6 +30,10 @@ DT_S = FRANKA_LIMITS.control_period  # 1 ms
 SAFETY_FACTOR = 0.85  # fraction of each Franka limit the time parameterization may use
 SAFETY_SHRINK = 0.8  # factor applied to the safety factor when a sampled trajectory misses a limit
 MAX_RETIMES = 3
+# Waypoints nearer than this to the previous one are dropped before the spline [rad]: a hand holding still
+# (a demonstration's first contact) leaves millimetre steps in changing directions, and a spline through them
+# in arc length turns so sharply that no timing keeps the acceleration limit.
+MIN_WAYPOINT_STEP_RAD = 0.02
 GRIDPOINTS_PER_WAYPOINT = 3
 MIN_GRIDPOINTS = 100
 MAX_GRIDPOINTS = 1000
@@ -119,6 +123,21 @@ def _smooth(s, s_d, s_dd, s_end, kernel):
     return s_f, sd_f, sdd_f
 
 
+def thin_waypoints(q_waypoints: np.ndarray, min_step_rad: float) -> np.ndarray:
+    """The waypoints (M, 7) [rad] without those closer than `min_step_rad` (joint-space norm) to the last
+    one kept; the first and the last are always kept (the last replaces a kept one too near it)."""
+    kept = [0]
+    for k in range(1, len(q_waypoints)):
+        if np.linalg.norm(q_waypoints[k] - q_waypoints[kept[-1]]) >= min_step_rad:
+            kept.append(k)
+    if kept[-1] != len(q_waypoints) - 1:
+        if len(kept) > 1:
+            kept[-1] = len(q_waypoints) - 1
+        else:
+            kept.append(len(q_waypoints) - 1)
+    return np.asarray(q_waypoints)[kept]
+
+
 def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float = DT_S,
               safety: float = SAFETY_FACTOR, max_tcp_speed_mps: float | None = MAX_TCP_SPEED_MPS,
               max_tcp_rot_speed_radps: float = MAX_TCP_ROT_SPEED_RADPS, limits: FrankaLimits = FRANKA_LIMITS,
@@ -138,10 +157,8 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
     qw = np.asarray(q_waypoints, dtype=float)
     if qw.ndim != 2 or qw.shape[1] != 7 or len(qw) < 1:
         raise InputError(f"joint waypoints must have shape (M >= 1, 7), got {qw.shape}")
-    step = np.linalg.norm(np.diff(qw, axis=0), axis=1)
-    keep = np.r_[True, step > 1e-9]
-    qw = qw[keep]
-    ss = np.r_[0.0, np.cumsum(step[step > 1e-9])]
+    qw = thin_waypoints(qw, MIN_WAYPOINT_STEP_RAD)
+    ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(qw, axis=0), axis=1))]
     if len(qw) < 2 or ss[-1] < MIN_SEGMENT_LENGTH_RAD:
         return dwell(qw[0], 0.0, dt)
     if len(qw) == 2:  # a spline needs 3 points: add the midpoint

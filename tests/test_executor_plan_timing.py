@@ -80,6 +80,21 @@ def test_box_of_two_faces_seen_from_a_corner_keeps_their_directions():
     np.testing.assert_allclose(np.sort(box.half_extents_m[:2]), [0.325, 0.35], atol=0.01)
 
 
+def test_waypoints_of_a_hand_holding_still_are_thinned_before_timing():
+    from executor.timing import MIN_WAYPOINT_STEP_RAD, thin_waypoints, time_path
+
+    rng = np.random.default_rng(3)
+    hold = Q_HOME + rng.normal(0.0, 0.003, (6, 7))  # millimetre jitter in changing directions at first contact
+    sweep = Q_HOME + np.linspace(0.0, 1.0, 30)[:, None] * np.array([0.6, -0.3, 0.2, 0.4, -0.2, 0.3, 0.1])
+    q = np.vstack([hold, sweep])
+    thin = thin_waypoints(q, MIN_WAYPOINT_STEP_RAD)
+    assert np.array_equal(thin[0], q[0]) and np.array_equal(thin[-1], q[-1])
+    assert np.all(np.linalg.norm(np.diff(thin[:-1], axis=0), axis=1) >= MIN_WAYPOINT_STEP_RAD)
+    seg = time_path(q, pinocchio_model(), max_tcp_speed_mps=None)
+    np.testing.assert_allclose(seg.q[-1], q[-1])
+    assert np.max(np.abs(seg.qdd) / FRANKA_LIMITS.ddq_max) <= 1.0
+
+
 def test_arm_torques_match_the_full_model():
     import pinocchio as pin
 
