@@ -75,7 +75,7 @@ def _footprint_yaw(xy: np.ndarray) -> float:
     w = xy @ np.stack([-s, c])
     area = np.ptp(u, axis=0) * np.ptp(w, axis=0)
     near = np.flatnonzero(area <= (1.0 + FOOTPRINT_AREA_SLACK) * area.min())
-    if len(near) == 1 or points is None:
+    if len(near) == 1:
         return float(thetas[int(np.argmin(area))])
     pu, pw = points @ np.stack([c[near], s[near]]), points @ np.stack([-s[near], c[near]])  # (N, A')
     lo_u, hi_u, lo_w, hi_w = u[:, near].min(0), u[:, near].max(0), w[:, near].min(0), w[:, near].max(0)

@@ -56,7 +56,7 @@ class RolloutCase:
     @property
     def group(self) -> str:
         """The kind, with knob-opened cabinets apart ("cabinet_knob")."""
-        return "cabinet_knob" if self.kind == "cabinet" and self.element_label == "knob" else self.kind
+        return _group(self.kind, self.element_label)
 
 
 def _openers(scene) -> list:

@@ -48,7 +48,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from artisg.errors import ArtisgError, InputError
 from artisg.progress import progress as progress_bar
@@ -139,13 +138,6 @@ def render_case(case: TrackingCase, condition: str, work_dir: Path) -> tuple[Pat
     demonstrate(scene, demo_dir, element_id=case.element_id, view=view, rng=rng, faults=faults,
                 progress=False, truth_path=truth_path, sphere_visibility=False)
     return demo_dir, truth_path
-
-
-def _pose(p: dict) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(p["q_xyzw"]).as_matrix()
-    T[:3, 3] = p["p"]
-    return T
 
 
 def axis_errors(direction, point, true_direction, true_point, path_centroid) -> tuple[float, float]:

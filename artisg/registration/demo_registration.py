@@ -106,8 +106,7 @@ def register_demo(demo, T_world_anchor=None, *, gravity_aligned: bool = True) ->
     if T_world_anchor is None:
         return Registration(np.eye(4), "demo-slam", "none")
     T_world_anchor = check_pose(T_world_anchor, "T_world_anchor")
-    first_grasp = int(np.flatnonzero(demo.grasped)[0])
-    images = (demo.frames[k].color() for k in range(first_grasp))
+    images = (demo.frames[k].color() for k in range(demo.first_contact))
     sightings = anchor_sightings(images, demo.anchor, stop_after_miss=ANCHOR_MISS_FRAMES,
                                  depth_of=lambda k: demo.frames[k].depth_m(), intrinsics=demo.intrinsics)
     sightings = near_first_sighting(sightings, demo.T_world_cam, ANCHOR_MAX_PATH_M)

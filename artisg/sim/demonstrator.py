@@ -830,13 +830,14 @@ def plan_demo(scene: SimScene, element_id: str, *, view: str = "dynamic", regist
     # The body: walk, then stand (static) or side-step (dynamic); it faces the anchor, then the task.
     walk_s = min_jerk(line.tau("walk")) if registration == "anchor" else np.ones(n)
     body = _along_polyline(path, walk_s)
+    T_world_grasp = np.array([kin.T_world_grasp(float(v)) for v in q])  # the element's grasp frame per frame
     if view == "dynamic":
-        T_task_tip = np.array([kin.T_world_grasp(float(v)) for v in q]) @ T_grasp_tip
+        T_task_tip = T_world_grasp @ T_grasp_tip
         body = body + _side_steps(rng_head, t, line.begin["reach"], t[-1], stand, n_front, clearance, T_task_tip,
                                   eye_task)
     eye_h = eye_stand + (eye_task - eye_stand) * min_jerk(line.tau("reach"))
     # While opening, the person bends as far as the hand goes below where it took hold (a dishwasher door).
-    grasp_z = np.array([kin.T_world_grasp(float(v))[2, 3] for v in q])
+    grasp_z = T_world_grasp[:, 2, 3]
     eye_h = np.maximum(np.minimum(eye_h, eye_h - np.maximum(0.0, grasp_z[0] - grasp_z)), MIN_EYE_HEIGHT_M)
     if registration == "anchor":
         a_centre = anchor.T_world_anchor[:3, 3]

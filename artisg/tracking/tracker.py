@@ -209,7 +209,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         T_meas[k], cov[k] = meas.in_world(T_world_cam[k])
         rms[k] = meas.rms_px
         n_markers[k] = meas.n_markers
-        if meas.n_markers == 1:
+        if meas.n_markers == 1 and opts.disambiguate:
             alternatives[k] = [T_world_cam[k] @ T for T in planar_alternatives(corr, demo.intrinsics)]
     if not np.isfinite(rms).any():
         raise TrackingError(f"{getattr(demo, 'root', 'demo')}: no frame shows {opts.min_markers}+ sphere markers")
