@@ -89,9 +89,9 @@ def _memory_for(scene, args, progress: bool):
     import sys
 
     from artisg.memory import load_graph, save_graph
-    from artisg.sim.memory_builder import build_memory
+    from artisg.sim.memory_builder import build_memory, object_to_demonstrate
 
-    obj = _named_object(scene, args.target)
+    obj = object_to_demonstrate(scene, args.target)
     cache = memory_cache_dir() / f"{args.scene}-s{args.seed}-{obj.id}.npz"
     if cache.is_file() and not args.rebuild:
         if progress:
@@ -106,22 +106,6 @@ def _memory_for(scene, args, progress: bool):
     if progress:
         sys.stderr.write(f"memory: saved {cache}\n")
     return built.graph
-
-
-def _named_object(scene, target: str):
-    """The articulated object the simulated person takes the target to mean: best text match of its label."""
-    import numpy as np
-
-    from artisg.features import get_encoder
-
-    objects = [o for o in scene.truth.objects if any(e.joint for e in o.elements)]
-    if not objects:
-        raise InputError(f"scene {scene.name!r} has no articulated object to open")
-    enc = get_encoder("minilm")
-    q = enc.encode([target])[0]
-    labels = enc.encode([f"{o.label}" for o in objects])
-    best = int(np.argmax(labels @ q))
-    return objects[best]
 
 
 def _print(result) -> None:

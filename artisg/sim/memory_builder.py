@@ -75,6 +75,21 @@ def select_elements(scene: SimScene, selection: Sequence[str] = ("articulated",)
     return tuple(e for e in elements if e.id in chosen)  # scene order, whatever the order asked
 
 
+def object_to_demonstrate(scene: SimScene, target: str):
+    """The articulated object (truth) the simulated person takes the text `target` to mean: the best
+    MiniLM match of its label. Simulator side: it picks what the person demonstrates, not what the robot
+    perceives (the robot resolves `target` in its own graph)."""
+    from artisg.features import get_encoder
+
+    objects = [o for o in scene.truth.objects if any(e.joint for e in o.elements)]
+    if not objects:
+        raise InputError(f"scene {scene.name!r} has no articulated object to open")
+    enc = get_encoder("minilm")
+    q = enc.encode([target])[0]
+    labels = enc.encode([f"{o.label}" for o in objects])
+    return objects[int(np.argmax(labels @ q))]
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
 
