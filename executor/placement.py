@@ -196,11 +196,6 @@ def front_frame(T_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return n, np.cross([0.0, 0.0, 1.0], n)
 
 
-def choose_base(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, **kwargs) -> Placement:
-    """The best base pose for a TCP path (M, 4, 4) in the world: ``ranked_bases(...)[0]``."""
-    return ranked_bases(T_world_tcp, boxes, pin_model, **kwargs)[0]
-
-
 def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, *,
                  grid: PlacementGrid = PlacementGrid(), front: np.ndarray | None = None,
                  pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD, top_k: int = TOP_K) -> list[Placement]:

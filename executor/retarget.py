@@ -82,10 +82,6 @@ class TipPath:
         """The segment as Panda TCP poses T_world_tcp = T_world_tip T_TIP_TCP, shape (K, 4, 4)."""
         return self.segment(name) @ T_TIP_TCP
 
-    def all_tcp(self) -> np.ndarray:
-        """All segments' TCP poses concatenated in order, shape (sum K, 4, 4)."""
-        return np.concatenate([self.tcp(n) for n in self.SEGMENTS])
-
 
 def pose_matrix(poses_xyzw: np.ndarray) -> np.ndarray:
     """[x y z qx qy qz qw] rows (N, 7) -> 4x4 transforms (N, 4, 4)."""

@@ -126,6 +126,16 @@ class OpeningProbe:
         return getattr(self._world, name)
 
 
+def task_opening(element, joint: JointTruth) -> float:
+    """How far a task opens `joint` [rad or m]: the range demonstrated on `element` (a graph ElementNode or
+    None) when its articulation has the joint's type and a positive range, else TARGET_FRACTION_OF_RANGE
+    of the joint's range."""
+    art = None if element is None else element.articulation
+    if art is not None and art.range > 0 and art.type == joint.type:
+        return float(art.range)
+    return TARGET_FRACTION_OF_RANGE * abs(joint.range[1] - joint.range[0])
+
+
 def grasp_travel_m(element: ElementTruth, joint: JointTruth, opening: float) -> float:
     """How far the grasp point travels [m] when `joint` opens by `opening` [rad or m] (arc length)."""
     if joint.type == "prismatic":
@@ -193,11 +203,7 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     truth_el, joint = match
     result.joint = joint.name
     if opening_target is None:
-        art = element.articulation
-        if art is not None and art.range > 0 and art.type == joint.type:
-            opening_target = art.range
-        else:
-            opening_target = TARGET_FRACTION_OF_RANGE * abs(joint.range[1] - joint.range[0])
+        opening_target = task_opening(element, joint)
     result.opening_target = float(opening_target)
     world = FrankaSimWorld(scene, plan.T_world_base, q_start=plan.trajectory.q[0])
     closed = world.joint_position(joint.name)

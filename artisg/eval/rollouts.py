@@ -124,7 +124,7 @@ def run_case(case: RolloutCase, methods: Sequence[str] = METHODS, scan_frames: i
     (within MATCH_DISTANCE_M; none: the method has nothing to act on). The task opening is the
     demonstrated one; generated paths are told the grasp-point travel it means.
     """
-    from artisg.eval.open_eval import MATCH_DISTANCE_M, TARGET_FRACTION_OF_RANGE, grasp_travel_m, run_open
+    from artisg.eval.open_eval import MATCH_DISTANCE_M, grasp_travel_m, run_open, task_opening
     from artisg.sim.memory_builder import build_memory
     from artisg.sim.scene import build_scene
 
@@ -149,10 +149,7 @@ def run_case(case: RolloutCase, methods: Sequence[str] = METHODS, scan_frames: i
 
     demonstrated = nearest([el for el in graph.elements.values() if el.trajectory is not None])
     seen = nearest([el for el in graph.elements.values() if el.source == "seen"])
-    target_opening = TARGET_FRACTION_OF_RANGE * abs(joint.range[1] - joint.range[0])
-    art = None if demonstrated is None else demonstrated.articulation
-    if art is not None and art.type == joint.type and art.range > 0:
-        target_opening = art.range
+    target_opening = task_opening(demonstrated, joint)
     out["opening_target"] = target_opening
     out["elements"] = {"memory": None if demonstrated is None else demonstrated.id,
                        "seen": None if seen is None else seen.id}

@@ -22,23 +22,16 @@ Entities (on the `frame` timeline unless static):
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from artisg.recording.camera_images import IMAGE_DOWNSAMPLE, IMAGE_STRIDE, jpeg_frames, log_pinhole
 from artisg.recording.palette import FILTERED_COLOR, JOINT_TYPE_COLORS, RAW_COLOR
 from artisg.recording.recorder import FRAME, Recorder
+from artisg.tracking.pose_filter import poses_from_xyzw
 
 AXIS_LENGTH_M = 0.3
 MARKER_COLOR = (0, 255, 0)  # detected corners and outlines
 REPROJECTED_COLOR = (255, 160, 0)  # outlines reprojected with the raw PnP pose
 MIN_VIEW_COSINE = 0.15  # markers seen more obliquely than ~80 deg are rarely detected: not drawn
-
-
-def _pose_matrix(row: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = row[:3]
-    T[:3, :3] = Rotation.from_quat(row[3:7]).as_matrix()  # xyzw
-    return T
 
 
 def _marker_outlines(layout, T_cam_sphere: np.ndarray, K: np.ndarray, f: int) -> np.ndarray:
@@ -107,9 +100,10 @@ def record_tracking(recorder: Recorder, demo, result, *, articulation=None, imag
     detected = getattr(result, "detected_corners_px", None)
     quads, found = [], []
     blobs = jpeg_frames(demo.frames, shown, f, w, h)
+    T_raw = poses_from_xyzw(raw)  # NaN rows stay NaN
     for k in shown:
         if has_raw[k]:
-            T_world_sphere = _pose_matrix(raw[k]) @ T_tip_sphere
+            T_world_sphere = T_raw[k] @ T_tip_sphere
             quads.append(_marker_outlines(demo.sphere_layout, np.linalg.inv(T_world_cam[k]) @ T_world_sphere, K, f))
         else:  # an empty row clears the previous frame's overlay
             quads.append(np.zeros((0, 4, 2)))
