@@ -288,3 +288,28 @@ def test_missing_or_broken_sidecar(tmp_path):
     (tmp_path / "bad.artisg.json").write_text("{}")
     with pytest.raises(SceneError, match="bad.xml: MJCF does not load"):
         build_scene(str(bad))
+
+
+EDGE_TOL_M = 1e-6
+
+
+@pytest.mark.parametrize("family", ["pantry", "tabletop"])
+def test_flip_box_fronts_stand_at_their_supports_front_edge(family):
+    """An open flap hangs over the edge of the counter or table: it must not come down onto it, trapping the
+    handle (and any hand holding it) between the flap and the support."""
+    from artisg.sim.families import FAMILIES as LAYOUTS
+    from artisg.sim.families import FRONT_EDGE_SETBACK_M
+
+    for seed in range(4):
+        layout = LAYOUTS[family](np.random.default_rng(seed))
+        box = next(i for i in layout.items if i.asset.kind == "flip_box")
+        n = box.T_world_obj[:3, 0]  # the front normal (into the room)
+        front = box.T_world_obj[:3, 3] @ n + box.asset.size[0] / 2
+        if family == "pantry":
+            below = [c for c in layout.counters if abs(c.T_world[:3, 3] @ box.T_world_obj[:3, 1]
+                                                       - box.T_world_obj[:3, 3] @ box.T_world_obj[:3, 1]) < c.half[1]]
+            edge = below[0].T_world[:3, 3] @ n + below[0].half[0]
+        else:
+            table = next(i for i in layout.items if i.asset.kind == "table")
+            edge = table.T_world_obj[:3, 3] @ n + table.asset.size[0] / 2
+        assert edge - front == pytest.approx(FRONT_EDGE_SETBACK_M, abs=EDGE_TOL_M), (family, seed)

@@ -26,6 +26,12 @@ TALL_UNIT_HEIGHT = 1.2  # units taller than this (refrigerators) get TALL_UNIT_G
 TALL_UNIT_GAP = 0.05  # [m]
 COUNTER_SIDE_GAP = 0.05  # around appliances standing on a counter [m]
 TABLE_FRONT_MARGIN = (0.08, 0.15)  # table front edge to the fronts of the objects on it [m]
+# Kinds whose front flips down and out about its bottom edge: they stand with that front at their
+# support's front edge (FRONT_EDGE_SETBACK_M behind it), so the open flap hangs over the edge, as a
+# drop-front box on a shelf must. Set back further, the flap comes down onto the counter or table and
+# its handle ends up between the two, where no hand (human or robot) holding it could be.
+FRONT_EDGE_KINDS = frozenset({"flip_box"})
+FRONT_EDGE_SETBACK_M = 0.005
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -56,6 +62,11 @@ def _run(layout: Layout, wall: Wall, s0: float, assets: list[ObjectAsset]) -> li
     return out
 
 
+def counter_depth(unit_depth_m: float) -> float:
+    """Wall to counter front edge [m] over under-counter units `unit_depth_m` deep."""
+    return WALL_GAP + unit_depth_m + COUNTER_OVERHANG
+
+
 def _counters(layout: Layout, wall: Wall, units: list[tuple[str, float, float]], under_counter: set[str],
               depth: float, top: float) -> list[tuple[float, float]]:
     """Counter slabs over consecutive under-counter units; returns their (s0, s1) spans."""
@@ -69,7 +80,7 @@ def _counters(layout: Layout, wall: Wall, units: list[tuple[str, float, float]],
     if cur is not None:
         spans.append(cur)
     for s0, s1 in spans:
-        layout.add_counter(wall, s0, s1, WALL_GAP + depth + COUNTER_OVERHANG, top - COUNTER_SLAB, top)
+        layout.add_counter(wall, s0, s1, counter_depth(depth), top - COUNTER_SLAB, top)
     return spans
 
 
@@ -79,8 +90,12 @@ def _counter_need(assets: list[ObjectAsset]) -> float:
 
 
 def _on_counter(layout: Layout, wall: Wall, rng, spans: list[tuple[float, float]], assets: list[ObjectAsset],
-                top: float) -> None:
-    """Put `assets` side by side, in random spacing, on one counter span long enough for all of them."""
+                top: float, counter_depth_m: float) -> None:
+    """Put `assets` side by side, in random spacing, on one counter span long enough for all of them.
+
+    They stand COUNTER_BACK_GAP off the wall, except FRONT_EDGE_KINDS: at the counter's front edge
+    (`counter_depth_m` from the wall).
+    """
     need = _counter_need(assets)
     fits = [sp for sp in spans if sp[1] - sp[0] >= need]
     if not fits:
@@ -90,7 +105,9 @@ def _on_counter(layout: Layout, wall: Wall, rng, spans: list[tuple[float, float]
     s = s0 + COUNTER_SIDE_GAP
     for a, extra in zip(assets, np.diff(np.concatenate([[0.0], cuts]))):
         s += float(extra)
-        layout.on_wall(wall, s, a, z=top, back_gap=COUNTER_BACK_GAP, support="counter")
+        back_gap = (counter_depth_m - a.depth - FRONT_EDGE_SETBACK_M if a.kind in FRONT_EDGE_KINDS
+                    else COUNTER_BACK_GAP)
+        layout.on_wall(wall, s, a, z=top, back_gap=back_gap, support="counter")
         s += a.width + COUNTER_SIDE_GAP
 
 
@@ -154,7 +171,7 @@ def kitchen(rng: np.random.Generator) -> Layout:
     base_units = [u for u in units if not u[0].startswith("refrigerator")]
     under = {u[0] for u in base_units if not u[0].startswith("stove")}
     spans = _counters(layout, back, units, under, depth, top)
-    _on_counter(layout, back, rng, spans, [microwave], top)
+    _on_counter(layout, back, rng, spans, [microwave], top, counter_depth(depth))
     stove = next(u for u in base_units if u[0].startswith("stove"))
     free = _span_minus((base_units[0][1], base_units[-1][2]),
                        [(stove[1] - STOVE_CLEARANCE, stove[2] + STOVE_CLEARANCE)])
@@ -184,7 +201,7 @@ def pantry(rng: np.random.Generator) -> Layout:
     units = _run(layout, back, m_left, run)
     base_units = [u for u in units if not u[0].startswith("refrigerator")]
     spans = _counters(layout, back, units, {u[0] for u in base_units}, depth, top)
-    _on_counter(layout, back, rng, spans, on_counter, top)
+    _on_counter(layout, back, rng, spans, on_counter, top, counter_depth(depth))
     _wall_cabinets(layout, back, rng, spans, int(rng.integers(1, 3)))
     layout.anchor = ("back", m_left / 2, ANCHOR_HEIGHT)
     return layout
@@ -211,7 +228,9 @@ def tabletop(rng: np.random.Generator) -> Layout:
     s = margin + edge
     for a, g in zip(assets, gaps + [0.0]):
         # Near the table's front edge, so that a robot standing at the table reaches them.
-        back_gap = table_gap + table.depth - a.depth - _u(rng, *TABLE_FRONT_MARGIN)
+        front_margin = _u(rng, *TABLE_FRONT_MARGIN)  # drawn for every object: the seeded stream stays the same
+        back_gap = table_gap + table.depth - a.depth - (FRONT_EDGE_SETBACK_M if a.kind in FRONT_EDGE_KINDS
+                                                             else front_margin)
         layout.on_wall(back, s, a, z=table.height, back_gap=back_gap, support="table")
         s += a.width + g
     layout.anchor = ("back", margin / 2, ANCHOR_HEIGHT)
