@@ -249,7 +249,7 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     Raises:
         CollisionError: the Cartesian approach still comes closer than APPROACH_CLEARANCE_M.
     """
-    direct = point_to_point(q_start, q_goal, safety=cfg.safety)
+    direct = point_to_point(q_start, q_goal, safety=cfg.safety, pin_model=pin_model)
     if not has_boxes:
         return direct, float("inf")
     clearance, link, obstacle = _move_clearance(pm, direct)
@@ -293,7 +293,7 @@ def _line_move(pin_model: PandaPinocchio, q_line: np.ndarray, T_base_line: np.nd
     """A straight Cartesian segment (IK'd configurations (K, 7) of poses (K, 4, 4)): a ruckig move between its
     ends if the TCP stays within ``tol_m`` of the line, else toppra along the configurations. Returns it and
     its largest TCP distance from the line [m]."""
-    seg = point_to_point(q_line[0], q_line[-1], safety=cfg.safety)
+    seg = point_to_point(q_line[0], q_line[-1], safety=cfg.safety, pin_model=pin_model)
     dev = _line_deviation(pin_model, seg, T_base_line[0], T_base_line[-1])
     if dev > tol_m:
         seg = time_path(q_line, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)

@@ -9,7 +9,13 @@
   rest. The sampled result is checked against the true limits; on a miss the safety factor
   shrinks (SAFETY_SHRINK) and it is re-timed.
 - ``point_to_point``: ruckig (community edition), a jerk-limited rest-to-rest move with phase
-  synchronization (a straight line in joint space), duration a multiple of dt.
+  synchronization (a straight line in joint space), duration a multiple of dt. Given the
+  Pinocchio model, its jerk also keeps the torque rate within TORQUE_RATE_SHARE of the Franka's
+  1000 Nm/s: on a line q0 + s(t) dq the inertial torque changes at M(q) dq d3s/dt3, so the
+  jerk limits are scaled to the configuration's inertia. Franka's own jerk limits (7500
+  rad/s^3 on joint 1) would ask an outstretched arm for ~14000 Nm/s, which the torque-rate
+  limiter turns into a lag that the stiff controller then overshoots.
+- ``time_path`` checks the torque rate of its samples too (re-timing slower on a miss).
 - ``dwell``: the arm at rest while the gripper moves.
 - ``assemble``: segments -> one JointTrajectory with gripper widths and stage labels.
 """
@@ -41,6 +47,10 @@ SMOOTHING_S = (0.02, 0.01)  # widths of the two box filters on s(t) [s]
 MAX_TCP_SPEED_MPS = 0.25  # TCP speed cap on Cartesian segments (pull, pre-grasp line) [m/s]
 MAX_TCP_ROT_SPEED_RADPS = 1.0  # TCP rotation speed cap [rad/s]
 MIN_SEGMENT_LENGTH_RAD = 1e-6  # joint paths shorter than this are a dwell
+# Share of the torque-rate limit a ruckig move's inertial torque may use; the rest is left to the
+# velocity terms and the feedback.
+TORQUE_RATE_SHARE = 0.5
+INERTIA_SAMPLES = 5  # configurations along a ruckig line where the mass matrix is taken
 
 
 @dataclass(frozen=True)
@@ -213,9 +223,12 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
         seg.qd[[0, -1]] = 0.0
         seg.qdd[[0, -1]] = 0.0
         jerk = np.abs(np.diff(seg.qdd, axis=0)) / dt
+        tau = np.stack([inv_dyn(*x) for x in zip(seg.q, seg.qd, seg.qdd)])
+        tau_rate = np.abs(np.diff(tau, axis=0)) / dt
         ratios = {"velocity": np.max(np.abs(seg.qd) / limits.dq_max),
                   "acceleration": np.max(np.abs(seg.qdd) / limits.ddq_max),
-                  "jerk": np.max(jerk / limits.dddq_max) if len(jerk) else 0.0}
+                  "jerk": np.max(jerk / limits.dddq_max) if len(jerk) else 0.0,
+                  "torque rate": np.max(tau_rate / limits.tau_rate_max) if len(tau_rate) else 0.0}
         worst = max(ratios, key=ratios.get)
         if ratios[worst] <= 1.0:
             return seg
@@ -223,21 +236,52 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
     raise PlanningError(f"timed path still breaks the {worst} limit after {MAX_RETIMES} re-timings (safety {f:.2f})")
 
 
+def torque_rate_jerk(q0: np.ndarray, q1: np.ndarray, pin_model: PandaPinocchio, *, share: float = TORQUE_RATE_SHARE,
+                     limits: FrankaLimits = FRANKA_LIMITS) -> np.ndarray:
+    """Per-joint jerk limits [rad/s^3] (7,) under which a move q0 -> q1 [rad] keeps its inertial torque rate
+    within ``share`` of ``limits.tau_rate_max``: jerk_j = |dq_j| c with sum_j |M_ij| jerk_j <= share *
+    tau_rate_max_i for every joint i (M with the drives' armature, the worst of INERTIA_SAMPLES
+    configurations on the line). The bound holds however ruckig times the joints (it falls back from
+    phase to time synchronization when the velocity or acceleration limits force it). Never above
+    ``limits.dddq_max``."""
+    import pinocchio as pin
+
+    model, data = arm_dynamics_model(pin_model)
+    q0 = np.asarray(q0, dtype=float)
+    dq = np.asarray(q1, dtype=float) - q0
+    worst = 0.0  # largest sum_j |M_ij dq_j| / tau_rate_max_i over the line [s]
+    for s in np.linspace(0.0, 1.0, INERTIA_SAMPLES):
+        M = pin.crba(model, data, q0 + s * dq)
+        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+        M[np.diag_indices(7)] += ARM_ARMATURE
+        worst = max(worst, float(np.max(np.abs(M) @ np.abs(dq) / limits.tau_rate_max)))
+    if worst <= 0.0:
+        return np.array(limits.dddq_max)
+    s_jerk = share / worst  # the largest allowed jerk per radian of the move [1/s^3]
+    return np.minimum(limits.dddq_max, np.maximum(np.abs(dq) * s_jerk, 1e-3 * limits.dddq_max))
+
+
 def point_to_point(q0: np.ndarray, q1: np.ndarray, *, dt: float = DT_S, safety: float = SAFETY_FACTOR,
-                   limits: FrankaLimits = FRANKA_LIMITS) -> TimedSegment:
-    """A jerk-limited rest-to-rest move q0 -> q1 [rad], shape (7,), with ruckig; samples at dt, both ends included."""
+                   limits: FrankaLimits = FRANKA_LIMITS, pin_model: PandaPinocchio | None = None) -> TimedSegment:
+    """A jerk-limited rest-to-rest move q0 -> q1 [rad], shape (7,), with ruckig; samples at dt, both ends included.
+
+    With ``pin_model`` the jerk limits also keep the torque rate in bounds (``torque_rate_jerk``).
+    """
     import ruckig
 
     q0, q1 = np.asarray(q0, dtype=float), np.asarray(q1, dtype=float)
     if np.max(np.abs(q1 - q0)) < MIN_SEGMENT_LENGTH_RAD:
         return dwell(q0, 0.0, dt)
+    jerk_max = safety * limits.dddq_max
+    if pin_model is not None:
+        jerk_max = np.minimum(jerk_max, torque_rate_jerk(q0, q1, pin_model, limits=limits))
     otg = ruckig.Ruckig(7, dt)
     inp = ruckig.InputParameter(7)
     inp.current_position, inp.target_position = q0.tolist(), q1.tolist()
     inp.current_velocity = inp.current_acceleration = inp.target_velocity = inp.target_acceleration = [0.0] * 7
     inp.max_velocity = (safety * limits.dq_max).tolist()
     inp.max_acceleration = (safety * limits.ddq_max).tolist()
-    inp.max_jerk = (safety * limits.dddq_max).tolist()
+    inp.max_jerk = jerk_max.tolist()
     inp.synchronization = ruckig.Synchronization.Phase
     inp.duration_discretization = ruckig.DurationDiscretization.Discrete
     traj = ruckig.Trajectory(7)

@@ -3,7 +3,7 @@
 Checks, per sample and joint: position within [q_min, q_max]; velocity (the stored qd and
 the finite difference of q); acceleration (stored qdd and the finite difference of qd);
 jerk (finite difference of qdd); torque (Pinocchio RNEA + drive armature, gravity
-included, no external load); consistency of q with qd (trapezoidal integration); the
+included, no external load) and its rate (finite difference); consistency of q with qd (trapezoidal integration); the
 start equal to the robot's current state; start and end at rest. The first breach raises
 LimitViolation naming quantity, joint, sample, value and limit.
 """
@@ -100,7 +100,9 @@ def validate_trajectory(traj: JointTrajectory, pin_model: PandaPinocchio, *, q_s
     r["jerk_fd"] = _check("jerk", np.diff(qdd, axis=0) / dt, limits.dddq_max, traj, fd_tol)
     drift = q[1:] - q[:-1] - 0.5 * dt * (qd[1:] + qd[:-1])
     r["integration"] = _check("continuity", drift, np.full(7, INTEGRATION_TOL_RAD), traj)
-    r["torque"] = _check("torque", joint_torques(pin_model, q, qd, qdd), limits.tau_max, traj)
+    tau = joint_torques(pin_model, q, qd, qdd)
+    r["torque"] = _check("torque", tau, limits.tau_max, traj)
+    r["torque_rate_fd"] = _check("torque rate", np.diff(tau, axis=0) / dt, limits.tau_rate_max, traj, fd_tol)
     w = traj.gripper_width_m
     if w.min() < GRIPPER_RANGE_M[0] - 1e-9 or w.max() > GRIPPER_RANGE_M[1] + 1e-9:
         k = int(np.argmax(np.abs(w - np.clip(w, *GRIPPER_RANGE_M))))

@@ -26,6 +26,8 @@ class FrankaLimits:
         ddq_max: joint acceleration limits (symmetric) [rad/s^2].
         dddq_max: joint jerk limits (symmetric) [rad/s^3].
         tau_max: joint torque limits (symmetric) [Nm].
+        tau_rate_max: joint torque rate limits (symmetric) [Nm/s]: libfranka rate-limits the
+            commanded torque to this, so a reference whose torque changes faster is not tracked.
         v_tcp_max: Cartesian translational velocity limit of the flange [m/s].
         a_tcp_max: Cartesian translational acceleration limit [m/s^2].
         w_tcp_max: Cartesian rotational velocity limit [rad/s].
@@ -45,6 +47,7 @@ class FrankaLimits:
         default_factory=lambda: _frozen([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
     )
     tau_max: np.ndarray = field(default_factory=lambda: _frozen([87.0] * 4 + [12.0] * 3))
+    tau_rate_max: np.ndarray = field(default_factory=lambda: _frozen([1000.0] * 7))
     v_tcp_max: float = 1.7
     a_tcp_max: float = 13.0
     w_tcp_max: float = 2.5

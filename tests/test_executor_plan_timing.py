@@ -6,7 +6,8 @@ import pytest
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, box_from_points
 from executor.planner import pinocchio_model
-from executor.timing import DT_S, assemble, dwell, point_to_point, time_path
+from executor.errors import LimitViolation
+from executor.timing import DT_S, TORQUE_RATE_SHARE, assemble, dwell, inverse_dynamics, point_to_point, time_path
 from executor.validate import validate_trajectory
 from robots.limits import FRANKA_LIMITS
 from robots.panda import Q_HOME
@@ -26,6 +27,38 @@ def test_point_to_point_is_jerk_limited_and_rests_at_both_ends():
     # Phase synchronisation: a straight line in joint space.
     u = (seg.q - Q_HOME) / (q1 - Q_HOME)
     assert np.ptp(u, axis=1).max() < 1e-6
+
+
+# An outstretched arm swinging about joint 1: the case where Franka's own jerk limits ask ~14 kNm/s.
+Q_REACH = np.array([-1.3, 0.6, 1.2, -1.2, -0.4, 2.2, 0.8])
+DQ_SWING = np.array([1.2, -0.3, 0.4, -0.5, 0.2, 0.3, 0.1])
+RATE_TOL = 1.02  # sampled torque rate over the limit, as a fraction (finite differences)
+
+
+def _torque_rate(seg) -> np.ndarray:
+    inv_dyn = inverse_dynamics(pinocchio_model())
+    tau = np.stack([inv_dyn(*x) for x in zip(seg.q, seg.qd, seg.qdd)])
+    return np.abs(np.diff(tau, axis=0)) / DT_S
+
+
+def test_point_to_point_keeps_the_torque_rate_with_the_model():
+    q1 = Q_REACH + DQ_SWING
+    fast = point_to_point(Q_REACH, q1)
+    assert _torque_rate(fast).max() > 2 * FRANKA_LIMITS.tau_rate_max[0]  # Franka's jerk alone: far beyond
+    seg = point_to_point(Q_REACH, q1, pin_model=pinocchio_model())
+    np.testing.assert_array_equal(seg.q[-1], q1)
+    rate = _torque_rate(seg)
+    assert np.all(rate <= FRANKA_LIMITS.tau_rate_max * TORQUE_RATE_SHARE * 1.5)  # velocity terms use the rest
+    assert len(seg) < 2.0 * len(fast)  # the jerk phases lengthen, the move stays about as quick
+
+
+def test_validation_rejects_a_torque_rate_the_robot_cannot_follow():
+    q1 = Q_REACH + DQ_SWING
+    traj = assemble([("approach", point_to_point(Q_REACH, q1), (0.08, 0.08))], np.eye(4))
+    with pytest.raises(LimitViolation, match="torque rate"):
+        validate_trajectory(traj, pinocchio_model(), q_start=Q_REACH)
+    ok = assemble([("approach", point_to_point(Q_REACH, q1, pin_model=pinocchio_model()), (0.08, 0.08))], np.eye(4))
+    assert validate_trajectory(ok, pinocchio_model(), q_start=Q_REACH).ratios["torque_rate_fd"] <= RATE_TOL
 
 
 def test_time_path_holds_the_limits_and_the_tcp_speed_cap():
