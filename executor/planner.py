@@ -44,6 +44,19 @@ PULL_DISTANCE_M = 0.30  # the "pull" baseline's straight pull [m]
 MIN_GUESSED_RADIUS_M = 0.05  # a static guess whose hinge passes closer to the handle turns it at most this tightly
 DWELL_S = 0.6  # grasp and release: the arm at rest while the gripper moves [s]
 APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
+
+
+def _turned(q: np.ndarray, dq1_rad: float) -> np.ndarray:
+    out = np.array(q, dtype=float)
+    out[0] += dq1_rad
+    out.setflags(write=False)
+    return out
+
+
+# Where a simulated arm placed at a base (plan_open without q_start) rests when the plan starts [rad]: Q_HOME
+# (the hand 0.49 m out in front), else Q_HOME turned a quarter turn about joint 1 to either side, the pose an
+# arm on a mobile base drives up in when a near base would put its hand inside the furniture.
+START_POSES = (Q_HOME, _turned(Q_HOME, -np.pi / 2), _turned(Q_HOME, np.pi / 2))
 APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
@@ -311,7 +324,9 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         graph: the embedded scene-graph memory (world frame, z up, floor at z = 0).
         target: natural-language target, e.g. "microwave", "open the fridge", "the left cabinet door".
         method: "memory" (the demonstrated path), "static" (the static-inference articulation) or "pull".
-        q_start: the arm's current joints [rad] (7,), at rest; Q_HOME if None. The plan starts there.
+        q_start: the arm's current joints [rad] (7,), at rest; the plan starts there. None (a simulated
+            arm placed at the chosen base): the first of START_POSES that is clear of the obstacle
+            boxes at that base.
         rng: randomness for IK restarts (perturbed seeds); ``np.random.default_rng(seed)`` if None.
         seed: seed of the default rng.
         encoder: the graph's text encoder (loaded by name from graph.meta if None).
@@ -332,9 +347,13 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
     cfg = config or PlannerConfig()
     rng = rng if rng is not None else np.random.default_rng(seed)
-    q_start = np.array(Q_HOME if q_start is None else q_start, dtype=float)
-    if q_start.shape != (7,) or not FRANKA_LIMITS.within_position_limits(q_start):
-        raise InputError(f"q_start must be 7 joint positions within the Franka limits, got {q_start.tolist()}")
+    if q_start is None:
+        start_poses = START_POSES
+    else:
+        q_start = np.array(q_start, dtype=float)
+        if q_start.shape != (7,) or not FRANKA_LIMITS.within_position_limits(q_start):
+            raise InputError(f"q_start must be 7 joint positions within the Franka limits, got {q_start.tolist()}")
+        start_poses = (q_start,)
     pin_model = pinocchio_model()
     timings: dict[str, float] = {}
     t_all = t0 = time.perf_counter()
@@ -386,9 +405,13 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             T_world_base = placement.T_world_base
             T_base_world = np.linalg.inv(T_world_base)
             pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
+            q_start = start_poses[0]
             if boxes:  # the arm arrives at rest in q_start: a base that puts it inside furniture is no base
-                start_clearance, link, obstacle = pm.clearance(q_start[None])
-                if start_clearance < APPROACH_CLEARANCE_M:
+                for q_start in start_poses:
+                    start_clearance, link, obstacle = pm.clearance(q_start[None])
+                    if start_clearance >= APPROACH_CLEARANCE_M:
+                        break
+                else:
                     failure = CollisionError("start", start_clearance, (link, obstacle))
                     continue
             tried += 1
