@@ -3,9 +3,11 @@
 Candidates form a grid in front of the target: distance from the grasp point along the
 front direction, lateral offset along the front, and a yaw offset from facing the grasp
 point. A candidate is dropped if the base's footprint disc (BASE_RADIUS_M + margin) overlaps
-any object's box footprint, or if a path point leaves the arm's reach shell around the
+the footprint of an object box that reaches down to the base's body (a wall cabinet hanging
+above it does not: floor_blockers), or if a path point leaves the arm's reach shell around the
 shoulder (judged at the wrist centre). The rest are ranked by a geometric score, and the best TOP_K are scored by a
-coarse IK (damped least squares on Pinocchio, a subsample of the path): success = every
+coarse IK (damped least squares on Pinocchio, a subsample of the path, from seed_for's seed; where that
+reaches no candidate, again from the wrist-over seeds Q_WRIST_OVER): success = every
 sampled pose within tolerance; among successes the largest joint-limit margin wins. Scoring stops
 early (in geometric order) at a success with GOOD_MARGIN_RAD, or at ENOUGH_SUCCESSES successes.
 """
@@ -24,6 +26,10 @@ from robots.panda import Q_HOME, PandaPinocchio
 
 BASE_RADIUS_M = 0.15  # the Panda base's footprint radius [m]
 BASE_CLEARANCE_M = 0.08  # extra room between the base and any object box [m]
+# Top of the base's body above panda_link0 [m]: link0 and link1 (collision meshes up to 0.388 m) only turn
+# about the base z axis. A box whose bottom lies above it (plus BASE_CLEARANCE_M) does not keep the base off
+# the floor beneath it; the arm's links up there are for the fine IK's collision limit and the start check.
+BASE_BODY_TOP_M = 0.39
 SHOULDER_BASE = np.array([0.0, 0.0, 0.333])  # panda_joint2 in the base frame [m]
 # Reach is judged at the wrist centre, WRIST_BEHIND_TCP_M behind the TCP along -approach (hand 0.1034 m +
 # flange 0.107 m): upper arm 0.316 m + forearm 0.384 m put it at most ~0.76 m from the shoulder, stretched.
@@ -56,6 +62,14 @@ LIMIT_EPS_RAD = 0.04  # coarse solutions stay this far inside the limits (the fi
 Q_DOWN = np.array([0.0, -0.5, 0.0, -2.3, 0.0, 1.8, np.pi / 4])
 Q_DOWN.setflags(write=False)
 DOWN_APPROACH_COS = 0.7  # an approach with z-component below -this uses Q_DOWN
+# Seeds with the wrist turned over (q5 near +-2.7) [rad], tried where seed_for's seed reaches no base. On
+# Q_HOME's branch (q5 = 0) a level hand pointing along base x drives q6 into its upper limit (3.75 rad) below
+# about 0.6 m above panda_link0 (a sliding-door handle at 0.54 m: missed by 40-250 mm); turned over, the wrist
+# holds it level down to about 0.4 m. Both put the hand level along base x, TCP x up, ~0.45 m out, 0.5 m up.
+Q_WRIST_OVER = (np.array([-0.35, -1.0, 0.4, -2.75, 2.7, 2.85, -1.6]),
+                np.array([0.55, -1.1, -0.6, -2.8, -2.5, 2.75, 2.75]))
+for _q in Q_WRIST_OVER:
+    _q.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -129,6 +143,13 @@ def seed_for(T_base_tcp: np.ndarray) -> np.ndarray:
     return np.array(Q_DOWN if T_base_tcp[2, 2] < -DOWN_APPROACH_COS else Q_HOME)
 
 
+def floor_blockers(boxes: list[ObstacleBox], height_m: float) -> np.ndarray:
+    """Which boxes (B,) bool a base ``height_m`` [m] above the floor must keep its footprint off: those whose
+    bottom (world z) lies below the top of the base's body, height_m + BASE_BODY_TOP_M, plus BASE_CLEARANCE_M."""
+    top = height_m + BASE_BODY_TOP_M + BASE_CLEARANCE_M
+    return np.array([b.T_world_box[2, 3] - b.half_extents_m[2] < top for b in boxes], bool)
+
+
 def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray, *,
               first_iterations: int = COARSE_FIRST_ITERATIONS, iterations: int = COARSE_ITERATIONS):
     """Damped-least-squares IK along poses (M, 4, 4) in the base frame, warm-started pose to pose.
@@ -178,6 +199,25 @@ def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray,
     return qs, pe, re
 
 
+def coarse_ik_seeded(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, seeds: tuple[np.ndarray, ...],
+                     pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD):
+    """coarse_ik along poses (M, 4, 4) in the base frame from each seed (7,) [rad] in turn while the path is
+    missed (a pose beyond COARSE_TOL_FACTOR x the tolerances [m], [rad]).
+
+    Returns (reached, q (M, 7), pos_err_m (M,), rot_err_rad (M,)): the first reach, else the try with the
+    smallest worst-pose error (position over pos_tol_m plus rotation over rot_tol_rad).
+    """
+    best = None
+    for q0 in seeds:
+        q, pe, re = coarse_ik(pin_model, T_base_tcp, q0)
+        if np.all(pe <= COARSE_TOL_FACTOR * pos_tol_m) and np.all(re <= COARSE_TOL_FACTOR * rot_tol_rad):
+            return True, q, pe, re
+        err = pe.max() / pos_tol_m + re.max() / rot_tol_rad
+        if best is None or err < best[0]:
+            best = (err, q, pe, re)
+    return False, best[1], best[2], best[3]
+
+
 def limit_margin(q: np.ndarray) -> float:
     """Smallest distance [rad] of configurations (M, 7) to a Franka position limit."""
     q = np.atleast_2d(q)
@@ -204,7 +244,7 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
 
     Args:
         T_world_tcp: the whole path (pre-grasp, pull, retreat) as TCP poses.
-        boxes: obstacle boxes in the world (the base must stand clear of them).
+        boxes: obstacle boxes in the world (the base stands clear of those that reach down to its body).
         pin_model: Pinocchio Panda (base frame).
         grid: the candidate grid.
         front: horizontal direction out of the target's front; from the first pose's approach if None.
@@ -222,18 +262,20 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     D, L = D.ravel(), L.ravel()
     xys = g[:2] + D[:, None] * n[:2] + L[:, None] * lateral[:2]  # (C, 2)
     total = len(xys) * len(grid.yaws_rad) * len(grid.heights_m)
-    clear = np.ones(len(xys), bool)
-    for b in boxes:
-        clear &= b.footprint_distance(xys) >= BASE_RADIUS_M + BASE_CLEARANCE_M
+    gaps = np.array([b.footprint_distance(xys) for b in boxes]).reshape(len(boxes), len(xys))  # (B, C) [m]
     u = pts[None, :, :2] - xys[:, None, :]
     u /= np.maximum(np.linalg.norm(u, axis=2, keepdims=True), 1e-9)
     a = T_world_tcp[:, :2, 2]
     a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
     facing = np.min(np.einsum("cmi,mi->cm", u, a), axis=1)  # cos(horizontal approach, base->TCP), worst pose
     cands = []
+    n_clear, nearest_m = 0, np.inf  # clear bases; the smallest farthest-wrist-point distance among them [m]
     for h in grid.heights_m:
+        clear = np.all(gaps[floor_blockers(boxes, h)] >= BASE_RADIUS_M + BASE_CLEARANCE_M, axis=0)  # (C,)
         shoulder = np.concatenate([xys, np.full((len(xys), 1), h + SHOULDER_BASE[2])], axis=1)
         reach = np.linalg.norm(wrist[None, :, :] - shoulder[:, None, :], axis=2)  # (C, M)
+        n_clear += int(clear.sum())
+        nearest_m = min(nearest_m, float(reach.max(axis=1)[clear].min(initial=np.inf)))
         in_reach = (reach.max(axis=1) <= REACH_MAX_M) & (reach.min(axis=1) >= REACH_MIN_M)
         base_cost = (np.max(np.abs(reach - REACH_PREFERRED_M), axis=1) + 0.05 * np.abs(L)
                      + FACING_WEIGHT * np.maximum(0.0, FACING_AWAY_COS - facing) + HEIGHT_COST_PER_M * h)
@@ -244,23 +286,31 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     cands.sort(key=lambda c: c[0])
     idx = np.unique(np.linspace(0, len(T_world_tcp) - 1, COARSE_POSES).round().astype(int))
     best_fail = (np.inf, np.inf)
-    scored = []
-    for cost, xy, yaw, h in cands[:top_k]:
-        T_wb = base_pose(xy, yaw, h)
-        T_bw = np.linalg.inv(T_wb)
-        T_b = T_bw @ T_world_tcp[idx]
-        q, pe, re = coarse_ik(pin_model, T_b, seed_for(T_b[0]))
-        ok = bool(np.all(pe <= COARSE_TOL_FACTOR * pos_tol_m) and np.all(re <= COARSE_TOL_FACTOR * rot_tol_rad))
-        margin = limit_margin(q)
-        scored.append((ok, margin, T_wb, q, float(pe.max()), float(re.max())))
-        if ok and (margin >= GOOD_MARGIN_RAD or sum(x[0] for x in scored) >= ENOUGH_SUCCESSES):
+    # Seed_for's seed first; the wrist-over seeds only where it reaches the path from none of the top_k bases.
+    for wrist_over in (False, True):
+        scored = []
+        for cost, xy, yaw, h in cands[:top_k]:
+            T_wb = base_pose(xy, yaw, h)
+            T_bw = np.linalg.inv(T_wb)
+            T_b = T_bw @ T_world_tcp[idx]
+            ok, q, pe, re = coarse_ik_seeded(pin_model, T_b, Q_WRIST_OVER if wrist_over else (seed_for(T_b[0]),),
+                                             pos_tol_m, rot_tol_rad)
+            margin = limit_margin(q)
+            scored.append((ok, margin, T_wb, q, float(pe.max()), float(re.max())))
+            if ok and (margin >= GOOD_MARGIN_RAD or sum(x[0] for x in scored) >= ENOUGH_SUCCESSES):
+                break
+            if not ok and (pe.max() / pos_tol_m + re.max() / rot_tol_rad
+                           < best_fail[0] / pos_tol_m + best_fail[1] / rot_tol_rad):
+                best_fail = (float(pe.max()), float(re.max()))
+        good = [s for s in scored if s[0]]
+        if good:
             break
-        if not ok and (pe.max() / pos_tol_m + re.max() / rot_tol_rad) < (best_fail[0] / pos_tol_m + best_fail[1] / rot_tol_rad):
-            best_fail = (float(pe.max()), float(re.max()))
-    good = [s for s in scored if s[0]]
     if not good:
-        if not cands:
-            why = "no candidate base stands clear of the objects with every wrist point in reach"
+        if not n_clear:
+            why = "no candidate base stands clear of the objects"
+        elif not cands:
+            why = (f"no candidate base clear of the objects has every wrist point in reach (the farthest "
+                   f"{nearest_m:.2f} m from the shoulder at best; reach {REACH_MIN_M}-{REACH_MAX_M} m)")
         else:
             why = (f"coarse IK reached no path from {len(scored)} candidate bases (best worst-pose error "
                    f"{best_fail[0] * 1e3:.0f} mm / {np.rad2deg(best_fail[1]):.1f} deg)")

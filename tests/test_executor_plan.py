@@ -203,7 +203,8 @@ def test_base_stands_clear_of_every_object(cabinet, memory_plan):
     xy = memory_plan.T_world_base[:2, 3]
     for box in obstacle_boxes(cabinet):
         assert box.footprint_distance(xy[None])[0] > BASE_RADIUS_M
-    np.testing.assert_allclose(memory_plan.T_world_base[2, :], [0, 0, 1, 0], atol=1e-12)  # on the floor, z up
+    np.testing.assert_allclose(memory_plan.T_world_base[2, :3], [0, 0, 1], atol=1e-12)  # z up
+    assert memory_plan.T_world_base[2, 3] in PlannerConfig().grid.heights_m  # on the floor or its column
 
 
 def test_planning_is_deterministic(cabinet, memory_plan):
