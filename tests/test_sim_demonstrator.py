@@ -176,6 +176,20 @@ def test_person_keeps_the_hand_in_view_except_one_glance_bends_and_stays_within_
         assert eye[first, 2] - eye[g][:, 2].min() >= BEND_MIN_M
 
 
+FAR_HAND_M = 1.15  # eye to tip at most, holding that oven door (it ends 0.35 m above the floor)
+
+
+def test_person_stands_within_reach_of_a_drop_down_door_no_spot_sees_well():
+    """Kitchen seed 1's oven door (Table III's dynamic case 32, its very seed): the sphere faces no free spot
+    well (the door sweeps the floor in front), which once left the stand point to chance, 1.5 m from the
+    handle the person holds; the tracker saw single markers at 1.3-1.6 m and was off by 10 cm."""
+    plan = plan_demo(build_scene("kitchen", 1), "stove_0/handle_0", view="dynamic",
+                     rng=np.random.default_rng([7000, 32, 1]).spawn(5)[0])
+    g = plan.grasped
+    eye_to_tip = np.linalg.norm(plan.T_world_cam[g, :3, 3] - plan.T_world_tip[g, :3, 3], axis=1)
+    assert np.median(eye_to_tip) <= NEAR_HAND_M and eye_to_tip.max() <= FAR_HAND_M
+
+
 def test_elements_are_named_by_id_or_object(kitchen):
     assert resolve_element(kitchen, object_label="microwave").id == "microwave_0/edge_0"
     assert resolve_element(kitchen, object_label="dishwasher_0").id == "dishwasher_0/handle_0"

@@ -97,6 +97,10 @@ STAND_DISTANCES_M = np.arange(0.30, 1.31, 0.1)  # candidate distances from the f
 STAND_LATERALS_M = np.linspace(-0.9, 0.9, 19)  # candidate offsets along the front [m]
 CONTACT_WEIGHT = 0.3  # share of the stand point's score that is the first contact's view [-]
 STAND_SCORE_SLACK = 0.05  # stand points scoring this close to the best are equally good [-]
+# The body stands within this of the hand horizontally through the whole opening: shoulder ~0.2 m off the
+# body's centre, arm ~0.65 m (a person holds the handle they open) [m].
+STAND_REACH_M = 0.85
+STAND_NEAR_SLACK_M = 0.1  # where no spot sees the sphere, the body stands within this of the nearest [m]
 SWEEP_SAMPLES = 24  # joint values sampled to plan the stand point
 SPHERE_VIEW_COS_MIN = 0.25  # the sphere counts as facing the camera above this cosine [-]
 # The sphere's markers are 3 cm: at 640x480 (fx 433 px) detection falls from ~95 % at 0.65 m to none
@@ -521,8 +525,9 @@ def _view_score(eye: np.ndarray, T_world_tip: np.ndarray) -> np.ndarray:
 def _stand_point(rng, grasp: Grasp, clearance: _Clearance, T_tip_samples: np.ndarray, eye_m: float,
                  n_front: np.ndarray) -> np.ndarray:
     """Body position (2,) [m] in front of the element from which the sphere faces the camera within reach
-    through as much of the opening as can be (`T_tip_samples` (Q, 4, 4)), with room for the body; random
-    among the best."""
+    through as much of the opening as can be (`T_tip_samples` (Q, 4, 4)), with room for the body and the
+    hand within STAND_REACH_M (where any free spot has it); random among the best, or among the nearest
+    where no spot sees the sphere."""
     p0 = T_tip_samples[0, :2, 3]
     lateral = np.array([-n_front[1], n_front[0]])
     dd, ss = np.meshgrid(STAND_DISTANCES_M, STAND_LATERALS_M, indexing="ij")
@@ -531,11 +536,17 @@ def _stand_point(rng, grasp: Grasp, clearance: _Clearance, T_tip_samples: np.nda
     seen = _view_score(np.column_stack([xy, np.full(len(xy), eye_m)]), T_tip_samples)
     score = CONTACT_WEIGHT * seen[:, 0] + (1.0 - CONTACT_WEIGHT) * seen.mean(axis=1)  # p_1 matters most
     free = clearance.distance(xy)
+    reach = np.linalg.norm(xy[:, None, :] - T_tip_samples[None, :, :2, 3], axis=2).max(axis=1)  # [m]
     for radius in (BODY_RADIUS_M, BODY_RADIUS_RELAXED_M):
         ok = free >= radius
         if ok.any():
+            if np.any(ok & (reach <= STAND_REACH_M)):
+                ok &= reach <= STAND_REACH_M
             best = score[ok].max()
-            pick = np.flatnonzero(ok & (score >= best - STAND_SCORE_SLACK))
+            if best > 0.0:
+                pick = np.flatnonzero(ok & (score >= best - STAND_SCORE_SLACK))
+            else:  # the sphere faces no spot (a drop-down door seen from above): stand as near as the body fits
+                pick = np.flatnonzero(ok & (reach <= reach[ok].min() + STAND_NEAR_SLACK_M))
             return xy[int(rng.choice(pick))]
     raise SceneError(f"no free floor to stand in front of element {grasp.element.id!r}")
 
