@@ -245,6 +245,16 @@ def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.
     raise err
 
 
+def clear_start(pm, start_poses: tuple[np.ndarray, ...]) -> tuple[np.ndarray | None, CollisionError | None]:
+    """The first start configuration (7,) [rad] whose links clear the planning model's boxes (set for the
+    base in question), and None; or None and the CollisionError of the last one tried."""
+    for q in start_poses:
+        clearance, link, obstacle = pm.clearance(q[None])
+        if clearance >= APPROACH_CLEARANCE_M:
+            return q, None
+    return None, CollisionError("start", clearance, (link, obstacle))
+
+
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
     step = max(1, int(round(CLEARANCE_SAMPLE_S / DT_S)))
     return pm.clearance(np.r_[seg.q[::step], seg.q[-1:]])
@@ -405,15 +415,11 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             T_world_base = placement.T_world_base
             T_base_world = np.linalg.inv(T_world_base)
             pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
-            q_start = start_poses[0]
-            if boxes:  # the arm arrives at rest in q_start: a base that puts it inside furniture is no base
-                for q_start in start_poses:
-                    start_clearance, link, obstacle = pm.clearance(q_start[None])
-                    if start_clearance >= APPROACH_CLEARANCE_M:
-                        break
-                else:
-                    failure = CollisionError("start", start_clearance, (link, obstacle))
-                    continue
+            # The arm arrives at rest in q_start: a base that puts it inside furniture is no base.
+            q_start, blocked = clear_start(pm, start_poses) if boxes else (start_poses[0], None)
+            if blocked is not None:
+                failure = blocked
+                continue
             tried += 1
             ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
             T_base_tcp = T_base_world @ T_world_tcp

@@ -87,6 +87,26 @@ def test_planning_model_sees_a_box_around_a_link():
     assert pm.clearance(Q_HOME)[0] > 0.05  # only the floor is left, well below the arm
 
 
+def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture():
+    from executor.planner import START_POSES, clear_start
+
+    pm = planning_model()
+    front = ObstacleBox("cabinet", np.eye(4), np.array([0.1, 0.4, 0.4]))  # where Q_HOME's forearm and hand are
+    front.T_world_box[:3, 3] = [0.45, 0.0, 0.5]
+    pm.set_obstacles([front])
+    assert pm.clearance(Q_HOME)[0] < 0
+    q, blocked = clear_start(pm, START_POSES)
+    assert blocked is None and q is START_POSES[1] and pm.clearance(q)[0] > 0  # turned away, a quarter turn
+    wide = ObstacleBox("wall", np.eye(4), np.array([0.1, 3.0, 1.0]))  # in front and both sides: nothing is clear
+    wide.T_world_box[:3, 3] = [0.45, 0.0, 0.5]
+    side = [ObstacleBox(n, np.eye(4), np.array([3.0, 0.1, 1.0])) for n in ("left", "right")]
+    side[0].T_world_box[:3, 3], side[1].T_world_box[:3, 3] = [0.0, 0.45, 0.5], [0.0, -0.45, 0.5]
+    pm.set_obstacles([wide, *side])
+    q, blocked = clear_start(pm, START_POSES)
+    assert q is None and blocked is not None and blocked.stage == "start"
+    pm.set_obstacles([])
+
+
 FACE_YAW_TOL_DEG = 2.0  # box axes vs the faces a scan saw
 
 
