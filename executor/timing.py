@@ -40,6 +40,11 @@ MAX_RETIMES = 3
 # (a demonstration's first contact) leaves millimetre steps in changing directions, and a spline through them
 # in arc length turns so sharply that no timing keeps the acceleration limit.
 MIN_WAYPOINT_STEP_RAD = 0.02
+# A short step (below CORNER_STEP_RAD) that turns the path by more than MAX_CORNER_DEG is jitter (the hand
+# settling at the end of a demonstration), not motion: its waypoint is dropped too. A spline through such a
+# corner nearly stops there, and toppra timed one microwave pull (2.2 s without it) at 944 s.
+MAX_CORNER_DEG = 45.0
+CORNER_STEP_RAD = 0.05
 GRIDPOINTS_PER_WAYPOINT = 3
 MIN_GRIDPOINTS = 100
 MAX_GRIDPOINTS = 1000
@@ -148,6 +153,24 @@ def thin_waypoints(q_waypoints: np.ndarray, min_step_rad: float) -> np.ndarray:
     return np.asarray(q_waypoints)[kept]
 
 
+def drop_sharp_corners(q_waypoints: np.ndarray, max_turn_deg: float = MAX_CORNER_DEG,
+                       short_step_rad: float = CORNER_STEP_RAD) -> np.ndarray:
+    """The waypoints (M, 7) [rad] without interior ones where the joint path turns by more than
+    `max_turn_deg` [deg] next to a step shorter than `short_step_rad` [rad]; first and last kept."""
+    q = np.asarray(q_waypoints, dtype=float)
+    cos_max = np.cos(np.radians(max_turn_deg))
+    while len(q) > 2:
+        d = np.diff(q, axis=0)
+        n = np.linalg.norm(d, axis=1)
+        cos = np.einsum("ij,ij->i", d[1:], d[:-1]) / np.maximum(n[1:] * n[:-1], 1e-12)
+        bad = np.flatnonzero((cos < cos_max) & (np.minimum(n[1:], n[:-1]) < short_step_rad))
+        if not len(bad):
+            break
+        k = int(bad[np.argmin(cos[bad])]) + 1  # the sharpest corner's waypoint
+        q = np.delete(q, k, axis=0)
+    return q
+
+
 def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float = DT_S,
               safety: float = SAFETY_FACTOR, max_tcp_speed_mps: float | None = MAX_TCP_SPEED_MPS,
               max_tcp_rot_speed_radps: float = MAX_TCP_ROT_SPEED_RADPS, limits: FrankaLimits = FRANKA_LIMITS,
@@ -167,7 +190,7 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
     qw = np.asarray(q_waypoints, dtype=float)
     if qw.ndim != 2 or qw.shape[1] != 7 or len(qw) < 1:
         raise InputError(f"joint waypoints must have shape (M >= 1, 7), got {qw.shape}")
-    qw = thin_waypoints(qw, MIN_WAYPOINT_STEP_RAD)
+    qw = drop_sharp_corners(thin_waypoints(qw, MIN_WAYPOINT_STEP_RAD))
     ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(qw, axis=0), axis=1))]
     if len(qw) < 2 or ss[-1] < MIN_SEGMENT_LENGTH_RAD:
         return dwell(qw[0], 0.0, dt)

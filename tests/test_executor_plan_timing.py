@@ -1,5 +1,8 @@
 """Timing (toppra, ruckig) and the planning model's collision geometry, on small closed-form cases."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -7,7 +10,8 @@ from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, box_from_points
 from executor.planner import pinocchio_model
 from executor.errors import LimitViolation
-from executor.timing import DT_S, TORQUE_RATE_SHARE, assemble, dwell, inverse_dynamics, point_to_point, time_path
+from executor.timing import (DT_S, MIN_WAYPOINT_STEP_RAD, TORQUE_RATE_SHARE, assemble, drop_sharp_corners, dwell,
+                             inverse_dynamics, point_to_point, thin_waypoints, time_path)
 from executor.validate import validate_trajectory
 from robots.limits import FRANKA_LIMITS
 from robots.panda import Q_HOME
@@ -74,6 +78,21 @@ def test_time_path_holds_the_limits_and_the_tcp_speed_cap():
     traj = assemble([("pull", seg, (0.0, 0.0)), ("release", dwell(seg.q[-1], 0.2), (0.0, 0.08))], np.eye(4))
     report = validate_trajectory(traj, pin, q_start=q[0])
     assert max(report.ratios[k] for k in ("velocity", "acceleration", "torque")) <= 1.0
+
+
+PULL_WITH_END_JITTER = Path(__file__).parent / "data" / "pull_with_end_jitter.json"
+PULL_DURATION_MAX_S = 5.0  # 42 IK'd poses, 2.2 s timed; 944 s before the corner was dropped
+
+
+def test_a_jitter_corner_at_the_end_does_not_stall_the_timing():
+    """A demonstrated microwave pull whose last two short steps turn 60 deg (the hand settling)."""
+    q = np.asarray(json.loads(PULL_WITH_END_JITTER.read_text())["q_rad"])
+    thinned = thin_waypoints(q, MIN_WAYPOINT_STEP_RAD)
+    kept = drop_sharp_corners(thinned)
+    assert len(kept) == len(thinned) - 1 and np.array_equal(kept[-1], q[-1])  # only the corner goes
+    seg = time_path(q, pinocchio_model())
+    assert len(seg) * DT_S < PULL_DURATION_MAX_S
+    np.testing.assert_allclose(seg.q[-1], q[-1])
 
 
 def test_planning_model_sees_a_box_around_a_link():
