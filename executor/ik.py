@@ -250,7 +250,8 @@ class DiffIK:
 
         The first pose gets up to ``first_iterations`` QP steps from ``q_start`` (7,), the
         others up to ``iterations``, except the last and ``key_poses`` (e.g. grasp and release),
-        which get ``first_iterations`` to converge fully. ``q_posture`` (M, 7), e.g. a coarse IK of the same path,
+        which get ``first_iterations`` to converge fully; a pose still beyond POS_TOL_M / ROT_TOL_RAD
+        after its ``iterations`` gets the rest of ``first_iterations``. ``q_posture`` (M, 7), e.g. a coarse IK of the same path,
         is the posture target per pose (it picks the redundant DoF); else the constructor's.
         Never raises on a large error: see ``IKTrack`` and ``check_track``.
         """
@@ -264,6 +265,8 @@ class DiffIK:
                 self.posture_task.set_target(self.pm.full_q(q_posture[k]))
             full = k == 0 or k == M - 1 or k in key_poses
             pe[k], re[k] = self._solve(T_base_tcp[k], first_iterations if full else iterations)
+            if not full and (pe[k] > POS_TOL_M or re[k] > ROT_TOL_RAD):  # a harder step: the full budget
+                pe[k], re[k] = self._solve(T_base_tcp[k], first_iterations - iterations)
             q[k] = self.configuration.q[self.pm.arm_qpos]
         return IKTrack(q, pe, re, self.steps)
 

@@ -95,6 +95,21 @@ def test_a_jitter_corner_at_the_end_does_not_stall_the_timing():
     np.testing.assert_allclose(seg.q[-1], q[-1])
 
 
+def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget():
+    """A path that jumps 30 cm between two poses: 3 QP steps (velocity-limited) fall short, the rest converge."""
+    from executor.ik import ITERATIONS_PER_POSE, POS_TOL_M, DiffIK
+
+    pm = planning_model()
+    pm.set_obstacles([])
+    T0 = pinocchio_model().tcp_pose(Q_HOME)
+    poses = np.repeat(T0[None], 5, axis=0)
+    poses[2:, :3, 3] += [0.0, 0.25, -0.15]  # the jump, then two more poses there
+    ik = DiffIK(pm, Q_HOME, collision=False)
+    track = ik.track(Q_HOME, poses)
+    assert track.pos_err_m[2] <= POS_TOL_M  # an interior pose: ITERATIONS_PER_POSE alone would not do
+    assert track.steps > 2 * ITERATIONS_PER_POSE
+
+
 def test_planning_model_sees_a_box_around_a_link():
     pm = planning_model()
     box = ObstacleBox("probe", np.eye(4), np.full(3, 0.05))
