@@ -71,6 +71,7 @@ GENERATED_OPENING_CAP_RAD = 1.2
 # demonstrated opening, so 0.9 still leaves room for the execution's tracking losses.
 OPENING_FRACTIONS = (1.0, 0.9)
 FRONT_FIT_POINTS = 5000  # parent points the grasp frame's front-face fit uses (a stride subsample)
+SHORT_RETREAT_M = 0.04  # the retreat tried when the full one (PlannerConfig.retreat_m) is out of reach [m]
 IK_RESTARTS = 1  # extra seeds (perturbed with the rng) per base if the IK misses the path
 MAX_BASES_TRIED = 3  # the fine IK tries the best bases of the placement search in turn
 RESTART_NOISE_RAD = 0.15
@@ -385,10 +386,15 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     boxes = obstacle_boxes(graph)
     pm = planning_model()
     failure: Unreachable | IKFailed | CollisionError | None = None
-    for fraction in cfg.opening_fractions:
-        # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach.
+    retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
+    attempts = [(f, r) for f in cfg.opening_fractions for r in retreats]
+    for fraction, retreat_m in attempts:
+        # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
+        # retreat first when only the retreat was (the hand under a drop-down door backs off towards the floor).
+        if retreat_m != cfg.retreat_m and not (isinstance(failure, IKFailed) and failure.stage == "retreat"):
+            continue
         tip = build_tip_path(truncate_path(pull_full, fraction), pregrasp_m=cfg.pregrasp_m,
-                             retreat_m=cfg.retreat_m, spacing_m=cfg.spacing_m)
+                             retreat_m=retreat_m, spacing_m=cfg.spacing_m)
         na, npull, nr = len(tip.pregrasp), len(tip.pull), len(tip.retreat)
         # Boundary poses are shared: the last pre-grasp pose is the first pull pose, and so on.
         T_world_tcp = np.concatenate([tip.tcp("pregrasp"), tip.tcp("pull")[1:], tip.tcp("retreat")[1:]])
