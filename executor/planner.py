@@ -44,19 +44,6 @@ PULL_DISTANCE_M = 0.30  # the "pull" baseline's straight pull [m]
 MIN_GUESSED_RADIUS_M = 0.05  # a static guess whose hinge passes closer to the handle turns it at most this tightly
 DWELL_S = 0.6  # grasp and release: the arm at rest while the gripper moves [s]
 APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
-
-
-def _turned(q: np.ndarray, dq1_rad: float) -> np.ndarray:
-    out = np.array(q, dtype=float)
-    out[0] += dq1_rad
-    out.setflags(write=False)
-    return out
-
-
-# Where a simulated arm placed at a base (plan_open without q_start) rests when the plan starts [rad]: Q_HOME
-# (the hand 0.49 m out in front), else Q_HOME turned a quarter turn about joint 1 to either side, the pose an
-# arm on a mobile base drives up in when a near base would put its hand inside the furniture.
-START_POSES = (Q_HOME, _turned(Q_HOME, -np.pi / 2), _turned(Q_HOME, np.pi / 2))
 APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
@@ -75,6 +62,19 @@ SHORT_RETREAT_M = 0.04  # the retreat tried when the full one (PlannerConfig.ret
 IK_RESTARTS = 1  # extra seeds (perturbed with the rng) per base if the IK misses the path
 MAX_BASES_TRIED = 3  # the fine IK tries the best bases of the placement search in turn
 RESTART_NOISE_RAD = 0.15
+
+
+def _turned(q: np.ndarray, dq1_rad: float) -> np.ndarray:
+    out = np.array(q, dtype=float)
+    out[0] += dq1_rad
+    out.setflags(write=False)
+    return out
+
+
+# Where a simulated arm placed at a base (plan_open without q_start) rests when the plan starts [rad]: Q_HOME
+# (the hand 0.49 m out in front), else Q_HOME turned a quarter turn about joint 1 to either side, the pose an
+# arm on a mobile base drives up in when a near base would put its hand inside the furniture.
+START_POSES = (Q_HOME, _turned(Q_HOME, -np.pi / 2), _turned(Q_HOME, np.pi / 2))
 
 
 @dataclass(frozen=True)

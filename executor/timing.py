@@ -101,6 +101,18 @@ def inverse_dynamics(pin_model: PandaPinocchio):
     return inv_dyn
 
 
+def joint_torques(pin_model: PandaPinocchio, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """Arm torques [Nm] (N, 7) along samples (N, 7): RNEA (fingers closed) + ARM_ARMATURE * qdd.
+    Runs of identical samples (the arm at rest in a dwell) are computed once."""
+    inv_dyn = inverse_dynamics(pin_model)
+    x = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))  # (N, 3, 7)
+    same = np.r_[False, np.all(np.diff(x, axis=0) == 0.0, axis=(1, 2))]
+    tau = np.empty((len(q), 7))
+    for k in range(len(q)):
+        tau[k] = tau[k - 1] if same[k] else inv_dyn(x[k, 0], x[k, 1], x[k, 2])
+    return tau
+
+
 def _box_kernel(widths_s, dt) -> np.ndarray:
     k = np.ones(1)
     for w in widths_s:
@@ -246,8 +258,7 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
         seg.qd[[0, -1]] = 0.0
         seg.qdd[[0, -1]] = 0.0
         jerk = np.abs(np.diff(seg.qdd, axis=0)) / dt
-        tau = np.stack([inv_dyn(*x) for x in zip(seg.q, seg.qd, seg.qdd)])
-        tau_rate = np.abs(np.diff(tau, axis=0)) / dt
+        tau_rate = np.abs(np.diff(joint_torques(pin_model, seg.q, seg.qd, seg.qdd), axis=0)) / dt
         ratios = {"velocity": np.max(np.abs(seg.qd) / limits.dq_max),
                   "acceleration": np.max(np.abs(seg.qdd) / limits.ddq_max),
                   "jerk": np.max(jerk / limits.dddq_max) if len(jerk) else 0.0,

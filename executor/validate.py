@@ -16,7 +16,7 @@ import numpy as np
 
 from executor.errors import LimitViolation
 from executor.joint_trajectory import JointTrajectory
-from executor.timing import inverse_dynamics
+from executor.timing import joint_torques
 from robots.limits import FRANKA_LIMITS, FrankaLimits
 from robots.panda import PandaPinocchio
 
@@ -49,18 +49,6 @@ def _check(quantity: str, values: np.ndarray, limit: np.ndarray, traj: JointTraj
         raise LimitViolation(quantity, j, k + offset, float(values[k, j]), float(limit[j] * (1.0 + tol)),
                              stage=traj.stage_at(min(k + offset, len(traj) - 1)))
     return float(ratio[k, j])
-
-
-def joint_torques(pin_model: PandaPinocchio, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-    """Arm torques [Nm] (N, 7) along samples (N, 7): RNEA (fingers closed) + ARM_ARMATURE * qdd.
-    Runs of identical samples (the arm at rest in a dwell) are computed once."""
-    inv_dyn = inverse_dynamics(pin_model)
-    x = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))  # (N, 3, 7)
-    same = np.r_[False, np.all(np.diff(x, axis=0) == 0.0, axis=(1, 2))]
-    tau = np.empty((len(q), 7))
-    for k in range(len(q)):
-        tau[k] = tau[k - 1] if same[k] else inv_dyn(x[k, 0], x[k, 1], x[k, 2])
-    return tau
 
 
 def validate_trajectory(traj: JointTrajectory, pin_model: PandaPinocchio, *, q_start: np.ndarray | None = None,

@@ -11,7 +11,7 @@ from executor.obstacles import ObstacleBox, box_from_points
 from executor.planner import pinocchio_model
 from executor.errors import LimitViolation
 from executor.timing import (DT_S, MIN_WAYPOINT_STEP_RAD, TORQUE_RATE_SHARE, assemble, drop_sharp_corners, dwell,
-                             inverse_dynamics, point_to_point, thin_waypoints, time_path)
+                             joint_torques, point_to_point, thin_waypoints, time_path)
 from executor.validate import validate_trajectory
 from robots.limits import FRANKA_LIMITS
 from robots.panda import Q_HOME
@@ -40,9 +40,7 @@ RATE_TOL = 1.02  # sampled torque rate over the limit, as a fraction (finite dif
 
 
 def _torque_rate(seg) -> np.ndarray:
-    inv_dyn = inverse_dynamics(pinocchio_model())
-    tau = np.stack([inv_dyn(*x) for x in zip(seg.q, seg.qd, seg.qdd)])
-    return np.abs(np.diff(tau, axis=0)) / DT_S
+    return np.abs(np.diff(joint_torques(pinocchio_model(), seg.q, seg.qd, seg.qdd), axis=0)) / DT_S
 
 
 def test_point_to_point_keeps_the_torque_rate_with_the_model():
