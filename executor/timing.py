@@ -16,6 +16,10 @@
   rad/s^3 on joint 1) would ask an outstretched arm for ~14000 Nm/s, which the torque-rate
   limiter turns into a lag that the stiff controller then overshoots.
 - ``time_path`` checks the torque rate of its samples too (re-timing slower on a miss).
+- ``time_path`` keeps the spline within the position limits: where the joint path turns back near a
+  limit (the IK holds the joint LIMIT margin inside and lets it go again), a cubic spline through the
+  waypoints overshoots between them. Midpoints of the straight joint-space segments there (inside the
+  limits, which are a box) are added until the spline stays inside (``contain_spline``).
 - ``dwell``: the arm at rest while the gripper moves.
 - ``assemble``: segments -> one JointTrajectory with gripper widths and stage labels.
 """
@@ -52,6 +56,11 @@ SMOOTHING_S = (0.02, 0.01)  # widths of the two box filters on s(t) [s]
 MAX_TCP_SPEED_MPS = 0.25  # TCP speed cap on Cartesian segments (pull, pre-grasp line) [m/s]
 MAX_TCP_ROT_SPEED_RADPS = 1.0  # TCP rotation speed cap [rad/s]
 MIN_SEGMENT_LENGTH_RAD = 1e-6  # joint paths shorter than this are a dwell
+# The spline may come no nearer a position limit than this [rad] (validation allows 0); at most
+# SPLINE_REFINEMENTS rounds of midpoints are added where it does, SPLINE_CHECKS_PER_INTERVAL samples per interval.
+SPLINE_LIMIT_MARGIN_RAD = 0.002
+SPLINE_REFINEMENTS = 6
+SPLINE_CHECKS_PER_INTERVAL = 16
 # Share of the torque-rate limit a ruckig move's inertial torque may use; the rest is left to the
 # velocity terms and the feedback.
 TORQUE_RATE_SHARE = 0.5
@@ -183,6 +192,39 @@ def drop_sharp_corners(q_waypoints: np.ndarray, max_turn_deg: float = MAX_CORNER
     return q
 
 
+def _spline(qw: np.ndarray):
+    import toppra as ta
+
+    ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(qw, axis=0), axis=1))]
+    return ss, ta.SplineInterpolator(ss, qw)
+
+
+def contain_spline(q_waypoints: np.ndarray, limits: FrankaLimits = FRANKA_LIMITS, *,
+                   margin_rad: float = SPLINE_LIMIT_MARGIN_RAD, rounds: int = SPLINE_REFINEMENTS):
+    """The waypoints (M, 7) [rad], with midpoints added in the intervals where the cubic spline through them
+    (in joint-space arc length) comes within ``margin_rad`` of a position limit, and that spline: returns
+    (waypoints (M', 7), ss (M',), path).
+
+    Raises:
+        PlanningError: a waypoint is outside the limits, or the spline still leaves them after ``rounds``.
+    """
+    qw = np.asarray(q_waypoints, dtype=float)
+    lo, hi = limits.q_min + margin_rad, limits.q_max - margin_rad
+    if np.any(qw < limits.q_min) or np.any(qw > limits.q_max):
+        raise PlanningError("a joint-path waypoint is outside the Franka position limits")
+    u = np.linspace(0.0, 1.0, SPLINE_CHECKS_PER_INTERVAL + 1)[1:-1]
+    for _ in range(rounds + 1):
+        ss, path = _spline(qw)
+        s = (ss[:-1, None] + np.diff(ss)[:, None] * u[None, :]).ravel()
+        q = path(s).reshape(len(ss) - 1, len(u), 7)
+        out = np.flatnonzero(np.any((q < lo) | (q > hi), axis=(1, 2)))
+        if not len(out):
+            return qw, ss, path
+        mid = 0.5 * (qw[out] + qw[out + 1])
+        qw = np.insert(qw, out + 1, mid, axis=0)
+    raise PlanningError(f"the joint-path spline still leaves the position limits after {rounds} refinements")
+
+
 def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float = DT_S,
               safety: float = SAFETY_FACTOR, max_tcp_speed_mps: float | None = MAX_TCP_SPEED_MPS,
               max_tcp_rot_speed_radps: float = MAX_TCP_ROT_SPEED_RADPS, limits: FrankaLimits = FRANKA_LIMITS,
@@ -195,7 +237,6 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
         PlanningError: toppra finds no parameterization, or the sampled result misses a limit
             after MAX_RETIMES re-timings.
     """
-    import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
@@ -203,13 +244,12 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
     if qw.ndim != 2 or qw.shape[1] != 7 or len(qw) < 1:
         raise InputError(f"joint waypoints must have shape (M >= 1, 7), got {qw.shape}")
     qw = drop_sharp_corners(thin_waypoints(qw, MIN_WAYPOINT_STEP_RAD))
-    ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(qw, axis=0), axis=1))]
-    if len(qw) < 2 or ss[-1] < MIN_SEGMENT_LENGTH_RAD:
+    length = float(np.sum(np.linalg.norm(np.diff(qw, axis=0), axis=1)))
+    if len(qw) < 2 or length < MIN_SEGMENT_LENGTH_RAD:
         return dwell(qw[0], 0.0, dt)
     if len(qw) == 2:  # a spline needs 3 points: add the midpoint
         qw = np.stack([qw[0], 0.5 * (qw[0] + qw[1]), qw[1]])
-        ss = np.array([0.0, 0.5 * ss[-1], ss[-1]])
-    path = ta.SplineInterpolator(ss, qw)
+    qw, ss, path = contain_spline(qw, limits)
     inv_dyn = inverse_dynamics(pin_model)
 
     # Cartesian speed factor c(s) = max(|dp/ds| / v_max, |dtheta/ds| / w_max): the cap is sd <= 1 / c(s).

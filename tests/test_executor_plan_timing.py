@@ -9,9 +9,9 @@ import pytest
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, box_from_points
 from executor.planner import pinocchio_model
-from executor.errors import LimitViolation
-from executor.timing import (DT_S, MIN_WAYPOINT_STEP_RAD, TORQUE_RATE_SHARE, assemble, drop_sharp_corners, dwell,
-                             joint_torques, point_to_point, thin_waypoints, time_path)
+from executor.errors import LimitViolation, PlanningError
+from executor.timing import (DT_S, MIN_WAYPOINT_STEP_RAD, TORQUE_RATE_SHARE, assemble, contain_spline,
+                             drop_sharp_corners, dwell, joint_torques, point_to_point, thin_waypoints, time_path)
 from executor.validate import validate_trajectory
 from robots.limits import FRANKA_LIMITS
 from robots.panda import Q_HOME
@@ -91,6 +91,35 @@ def test_a_jitter_corner_at_the_end_does_not_stall_the_timing():
     seg = time_path(q, pinocchio_model())
     assert len(seg) * DT_S < PULL_DURATION_MAX_S
     np.testing.assert_allclose(seg.q[-1], q[-1])
+
+
+PULL_TURNING_AT_LIMIT = Path(__file__).parent / "data" / "pull_turning_at_joint_limit.json"
+SPLINE_OVERSHOOT_MIN_RAD = 0.005  # the plain spline leaves joint 2's limit by 0.010 rad on this path
+
+
+def test_a_path_turning_back_at_a_joint_limit_is_timed_within_the_limits():
+    """A dishwasher pull on which joint 2 turns back 0.035 rad inside its lower limit: a cubic spline through
+    the waypoints overshoots the limit (validation refused the plan); the timed path stays inside."""
+    import toppra as ta
+
+    q = np.asarray(json.loads(PULL_TURNING_AT_LIMIT.read_text())["q_rad"])
+    assert FRANKA_LIMITS.within_position_limits(q)
+    kept = drop_sharp_corners(thin_waypoints(q, MIN_WAYPOINT_STEP_RAD))
+    ss = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(kept, axis=0), axis=1))]
+    plain = ta.SplineInterpolator(ss, kept)(np.linspace(0.0, ss[-1], 20000))
+    assert (FRANKA_LIMITS.q_min - plain).max() > SPLINE_OVERSHOOT_MIN_RAD  # the case is still the case
+    qw, _, _ = contain_spline(kept)
+    assert len(qw) > len(kept)
+    seg = time_path(q, pinocchio_model())
+    assert np.all(seg.q >= FRANKA_LIMITS.q_min) and np.all(seg.q <= FRANKA_LIMITS.q_max)
+    np.testing.assert_allclose(seg.q[-1], q[-1])
+
+
+def test_contain_spline_refuses_a_waypoint_outside_the_limits():
+    q = np.stack([Q_HOME, Q_HOME + 0.2, Q_HOME + 0.4])
+    q[1, 1] = FRANKA_LIMITS.q_max[1] + 0.01
+    with pytest.raises(PlanningError, match="outside the Franka position limits"):
+        contain_spline(q)
 
 
 def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget():
