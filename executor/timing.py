@@ -8,6 +8,9 @@
   the jerk is bounded (toppra has no jerk limit), and the motion still starts and ends at
   rest. The sampled result is checked against the true limits; on a miss the safety factor
   shrinks (SAFETY_SHRINK) and it is re-timed.
+- ``time_path`` takes an optional TCP acceleration cap too (a toppra second-order constraint on the
+  TCP's classical acceleration, Pinocchio): on the pull the hand drags a door or drawer of several kg,
+  and a 2 m/s^2 speed-up or stop at the joint limits' pace is a 20-30 N shove on the handle.
 - ``point_to_point``: ruckig (community edition), a jerk-limited rest-to-rest move with phase
   synchronization (a straight line in joint space), duration a multiple of dt. Given the
   Pinocchio model, its jerk also keeps the torque rate within TORQUE_RATE_SHARE of the Franka's
@@ -110,6 +113,23 @@ def inverse_dynamics(pin_model: PandaPinocchio):
     return inv_dyn
 
 
+def tcp_acceleration(pin_model: PandaPinocchio):
+    """a(q, qd, qdd) [m/s^2], shape (3,), for arm arrays (7,): the TCP's classical linear acceleration in the
+    base frame (J qdd + dJ qd, with the omega x v term), as toppra's second-order constraints want it."""
+    import pinocchio as pin
+
+    model, data = arm_dynamics_model(pin_model)
+    fid = model.getFrameId(pin_model.model.frames[pin_model.tcp_frame_id].name)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def acc(q, qd, qdd):
+        pin.forwardKinematics(model, data, q, qd, qdd)
+        pin.updateFramePlacement(model, data, fid)
+        return pin.getFrameClassicalAcceleration(model, data, fid, frame).linear.copy()
+
+    return acc
+
+
 def joint_torques(pin_model: PandaPinocchio, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """Arm torques [Nm] (N, 7) along samples (N, 7): RNEA (fingers closed) + ARM_ARMATURE * qdd.
     Runs of identical samples (the arm at rest in a dwell) are computed once."""
@@ -120,6 +140,9 @@ def joint_torques(pin_model: PandaPinocchio, q: np.ndarray, qd: np.ndarray, qdd:
     for k in range(len(q)):
         tau[k] = tau[k - 1] if same[k] else inv_dyn(x[k, 0], x[k, 1], x[k, 2])
     return tau
+
+
+_STACKED_EYES_3 = np.vstack([np.eye(3), -np.eye(3)])
 
 
 def _box_kernel(widths_s, dt) -> np.ndarray:
@@ -228,10 +251,12 @@ def contain_spline(q_waypoints: np.ndarray, limits: FrankaLimits = FRANKA_LIMITS
 def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float = DT_S,
               safety: float = SAFETY_FACTOR, max_tcp_speed_mps: float | None = MAX_TCP_SPEED_MPS,
               max_tcp_rot_speed_radps: float = MAX_TCP_ROT_SPEED_RADPS, limits: FrankaLimits = FRANKA_LIMITS,
-              gridpoints: int | None = None) -> TimedSegment:
+              gridpoints: int | None = None, max_tcp_acc_mps2: float | None = None) -> TimedSegment:
     """Time a joint path (waypoints (M, 7) [rad]) from rest to rest under the Franka limits (module docstring).
 
     The waypoints are joined by a cubic spline in the joint-space arc length s [rad].
+    ``max_tcp_acc_mps2``: a cap on each component of the TCP's acceleration [m/s^2] (None: none), kept by
+    toppra at its gridpoints (the smoothing of s(t) only lowers it).
 
     Raises:
         PlanningError: toppra finds no parameterization, or the sampled result misses a limit
@@ -251,6 +276,7 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
         qw = np.stack([qw[0], 0.5 * (qw[0] + qw[1]), qw[1]])
     qw, ss, path = contain_spline(qw, limits)
     inv_dyn = inverse_dynamics(pin_model)
+    tcp_acc = tcp_acceleration(pin_model) if max_tcp_acc_mps2 is not None else None
 
     # Cartesian speed factor c(s) = max(|dp/ds| / v_max, |dtheta/ds| / w_max): the cap is sd <= 1 / c(s).
     cart = None
@@ -284,6 +310,9 @@ def time_path(q_waypoints: np.ndarray, pin_model: PandaPinocchio, *, dt: float =
             constraint.JointTorqueConstraint(inv_dyn, np.stack([-f * limits.tau_max, f * limits.tau_max], axis=1),
                                              np.zeros(7)),
         ]
+        if max_tcp_acc_mps2 is not None:
+            cons.append(constraint.SecondOrderConstraint(tcp_acc, lambda q: _STACKED_EYES_3,
+                                                         lambda q, a=max_tcp_acc_mps2: np.full(6, a), 7))
         inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         inst.compute_parameterization(0.0, 0.0)
         data = inst.problem_data
