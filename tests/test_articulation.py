@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from artisg.articulation import EstimatorOptions, estimate_articulation, estimate_from_trajectory, load_track
 from artisg.articulation.circle import Circle, kasa_circle
@@ -125,6 +126,65 @@ def test_6dof_slide_keeps_its_orientation_and_is_prismatic():
     est = estimate_articulation(track.positions, track.quaternions)
     assert est.type == "prismatic" and est.used_quaternions
     assert axis_angle_error(est.axis_direction, track.truth.axis_direction) < np.radians(2.0)
+
+
+# A front seen over a short arc only (a fault hid the rest of the swing): 2 mm position
+# noise, 0.3 deg orientation noise, 5 % outliers.
+SHORT_ARC_RADIUS = 0.7  # [m], a dishwasher or oven front
+SHORT_ARC_NOISE = 0.002  # [m]
+SHORT_ARC_ROTATION_NOISE = np.radians(0.3)  # [rad]
+SHORT_ARC_AXIS_TOL = np.radians(1.5)  # [rad]
+SHORT_ARC_RADIUS_TOL = 0.03  # [m]
+# A 0.3 m drawer pull whose gripper orientation twists while the handle cannot.
+DRAWER_LENGTH = 0.3  # [m]
+DRAWER_AXIS_TOL = np.radians(2.0)  # [rad]
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("angle_deg", [6, 7, 8])
+def test_a_short_arc_is_revolute_by_its_orientations(angle_deg, seed):
+    """Under the 10 deg swept-angle guard, and a line fits the positions; the orientations turn with the travel."""
+    rng = np.random.default_rng(seed)
+    track = revolute_track(rng, radius=SHORT_ARC_RADIUS, angle=np.radians(angle_deg), axis=random_unit(rng),
+                           noise=SHORT_ARC_NOISE, outlier_fraction=OUTLIERS, with_quaternions=True,
+                           rotation_noise=SHORT_ARC_ROTATION_NOISE)
+    assert estimate_articulation(track.positions).selection == "long_radius"
+    est = estimate_articulation(track.positions, track.quaternions)
+    assert est.type == "revolute" and est.selection == "orientation"
+    assert axis_angle_error(est.axis_direction, track.truth.axis_direction) < SHORT_ARC_AXIS_TOL
+    assert est.axis_direction @ track.truth.axis_direction > 0
+    assert abs(est.radius - SHORT_ARC_RADIUS) < SHORT_ARC_RADIUS_TOL
+    assert abs(est.range - track.truth.range) < REVOLUTE_RANGE_TOL
+
+
+def _twisted_drawer(rng, twist: str, amplitude: float):
+    """A 6-DoF drawer pull whose orientation also turns by ``amplitude`` [rad]: "noise" per pose (sigma),
+    "wander" slowly about a random axis, not with the opening (like drawer.txt), "pull" steadily with the
+    travel about the pull direction (a turning wrist), "yaw" steadily with the travel across it."""
+    track = prismatic_track(rng, length=DRAWER_LENGTH, direction=random_unit(rng), noise=SHORT_ARC_NOISE,
+                            with_quaternions=True, rotation_noise=SHORT_ARC_ROTATION_NOISE)
+    d = track.truth.axis_direction
+    n = len(track.positions)
+    frac = np.clip((track.positions - track.positions[0]) @ d / DRAWER_LENGTH, 0.0, 1.0)
+    if twist == "noise":
+        rotvecs = rng.normal(scale=amplitude, size=(n, 3))
+    elif twist == "wander":
+        phase = 2.0 * np.pi * (1.5 * np.linspace(0.0, 1.0, n) + rng.uniform())
+        rotvecs = np.outer(amplitude * np.sin(phase), random_unit(rng))
+    else:
+        across = np.cross(d, random_unit(rng))
+        rotvecs = np.outer(amplitude * frac, d if twist == "pull" else across / np.linalg.norm(across))
+    quaternions = (Rotation.from_rotvec(rotvecs) * Rotation.from_quat(track.quaternions)).as_quat()
+    return track, quaternions
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("twist, amplitude_deg", [("noise", 3.0), ("wander", 8.0), ("pull", 15.0), ("yaw", 8.0)])
+def test_a_drawer_pulled_with_a_twisting_wrist_stays_prismatic(twist, amplitude_deg, seed):
+    track, quaternions = _twisted_drawer(np.random.default_rng(seed), twist, np.radians(amplitude_deg))
+    est = estimate_articulation(track.positions, quaternions)
+    assert est.type == "prismatic", est.selection
+    assert axis_angle_error(est.axis_direction, track.truth.axis_direction) < DRAWER_AXIS_TOL
 
 
 def test_a_naive_circle_fit_from_a_poor_guess_fails_where_the_estimator_does_not():

@@ -7,7 +7,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from artisg.articulation.circle import plane_basis
-from artisg.articulation.model_selection import MODEL_PARAMETERS, MODEL_PARAMETERS_6DOF, bic, is_long_radius
+from artisg.articulation.model_selection import (
+    MODEL_PARAMETERS,
+    MODEL_PARAMETERS_6DOF,
+    TravelTurn,
+    bic,
+    is_long_radius,
+    positions_refute_rigid,
+    travel_turn,
+    turns_with_travel,
+)
 from artisg.articulation.prismatic_fit import PrismaticFit, fit_prismatic
 from artisg.articulation.revolute_fit import DegenerateFitError, RevoluteFit, fit_revolute
 from artisg.articulation.rigid_revolute_fit import CHI3_MEDIAN, RigidRevoluteFit, fit_rigid_revolute
@@ -22,8 +31,11 @@ MIN_TRACK_EXTENT = 1e-6
 EXTENT_PERCENTILES = (2.0, 98.0)
 # Poses in the running median through which the opening is measured.
 RANGE_WINDOW = 5
-# How the model was chosen (ArticulationEstimate.selection).
-SELECTIONS = ("bic", "long_radius", "revolute_degenerate")
+# How the model was chosen (ArticulationEstimate.selection). "orientation": the long-radius
+# guard fired, but the orientations turn with the travel (model_selection.turns_with_travel);
+# "positions": the BIC chose the rigid revolute motion, but it does not explain the
+# positions (model_selection.positions_refute_rigid).
+SELECTIONS = ("bic", "long_radius", "revolute_degenerate", "orientation", "positions")
 
 
 @dataclass(frozen=True)
@@ -155,7 +167,12 @@ def estimate_articulation(
     from positions alone a line and a circle; with orientations a line with a constant
     orientation and a rigid revolute motion (the tip turning with its orientation). The
     lower BIC wins, except that an arc of very long radius or small swept angle is taken as
-    prismatic. Method, parameters and measured figures: docs/articulation.md.
+    prismatic, unless the orientations turn with the travel, clearly above their scatter, and
+    predict the positions about as well as the line does (a short arc seen of a revolute
+    joint: model_selection.turns_with_travel); and that a rigid revolute motion that
+    predicts the positions far worse than the line is not taken, whatever the BIC
+    (model_selection.positions_refute_rigid). Method, parameters and measured figures:
+    docs/articulation.md.
 
     Raises:
         InputError: wrong shapes, non-finite values, non-unit quaternions, fewer than 3
@@ -169,13 +186,13 @@ def estimate_articulation(
     rng = np.random.default_rng(opts.seed)
 
     pris_fit = fit_prismatic(P[keep], rng, min_sigma=opts.min_sigma, inlier_sigmas=opts.inlier_sigmas)
-    revolute, slip = None, False
+    revolute, rigid, slip = None, None, False
     if Q is not None:
         try:
             rigid = fit_rigid_revolute(P[keep], Q[keep], min_sigma=opts.min_sigma, inlier_sigmas=opts.inlier_sigmas)
             revolute = _rigid_model(rigid, P, Q, keep, opts)
         except DegenerateFitError:
-            Q = None  # the orientations do not turn: judge by the positions alone
+            rigid, Q = None, None  # the orientations do not turn: judge by the positions alone
     if revolute is None:
         try:
             rev_fit = fit_revolute(P[keep], rng, min_sigma=opts.min_sigma, inlier_sigmas=opts.inlier_sigmas,
@@ -191,9 +208,23 @@ def estimate_articulation(
     chord = float(np.ptp((P[prismatic.inliers] - prismatic.point) @ prismatic.direction))
     if is_long_radius(revolute.radius, chord, revolute.swept,
                       max_radius_ratio=opts.max_radius_ratio, min_swept_angle=opts.min_swept_angle):
+        # The BIC cannot overrule the guard for a short arc: its rotation term is truncated
+        # at a few rotation sigmas, so a clear turn of a few degrees barely counts there.
+        if rigid is not None and turns_with_travel(_travel_turn(rigid, pris_fit, P[keep], Q[keep]),
+                                                   revolute.radius, rigid.sigma, pris_fit.sigma):
+            return _finish(revolute, scores, "orientation", revolute.radius, revolute.swept, slip, True)
         return _finish(prismatic, scores, "long_radius", revolute.radius, revolute.swept, slip, Q is not None)
     chosen = revolute if scores["revolute"] < scores["prismatic"] else prismatic
+    if chosen is revolute and rigid is not None and positions_refute_rigid(rigid.sigma, pris_fit.sigma):
+        return _finish(prismatic, scores, "positions", revolute.radius, revolute.swept, slip, True)
     return _finish(chosen, scores, "bic", revolute.radius, revolute.swept, slip, Q is not None)
+
+
+def _travel_turn(rigid: RigidRevoluteFit, line: PrismaticFit, P: np.ndarray, Q: np.ndarray) -> TravelTurn:
+    """TravelTurn of poses P (M, 3) [m], Q (M, 4) xyzw: the rigid fit's angles against the travel along the line."""
+    travel = (P - line.point) @ line.direction
+    lo, hi = np.percentile(travel, EXTENT_PERCENTILES)
+    return travel_turn(rigid.angles(Q), travel, float(hi - lo))
 
 
 def thin_track(positions: np.ndarray, thin_fraction: float) -> np.ndarray:
