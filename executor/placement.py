@@ -1,11 +1,13 @@
-"""Base placement: where to stand the Panda (panda_link0 on the floor, z up) so that it reaches a whole TCP path.
+"""Base placement: where to stand the Panda (panda_link0 on the floor or raised on its mobile base's lift column,
+z up) so that it reaches a whole TCP path.
 
 Candidates form a grid in front of the target: distance from the grasp point along the
 front direction, lateral offset along the front, and a yaw offset from facing the grasp
 point. A candidate is dropped if the base's footprint disc (BASE_RADIUS_M + margin) overlaps
 the footprint of an object box that reaches down to the base's body (a wall cabinet hanging
 above it does not: floor_blockers), or if a path point leaves the arm's reach shell around the
-shoulder (judged at the wrist centre). The rest are ranked by a geometric score, and the best TOP_K are scored by a
+shoulder (judged at the wrist centre); a grid's high lift heights are searched only where no base at its usual
+heights is left. The rest are ranked by a geometric score, and the best TOP_K are scored by a
 coarse IK (damped least squares on Pinocchio, a subsample of the path, from seed_for's seed; where that
 reaches no candidate, again from the wrist-over seeds Q_WRIST_OVER): success = every
 sampled pose within tolerance; among successes the largest joint-limit margin wins. Scoring stops
@@ -26,6 +28,16 @@ from robots.panda import Q_HOME, PandaPinocchio
 
 BASE_RADIUS_M = 0.15  # the Panda base's footprint radius [m]
 BASE_CLEARANCE_M = 0.08  # extra room between the base and any object box [m]
+SWEEP_CLEARANCE_M = 0.03  # extra room between the base body and the space a door sweeps (executor.sweep) [m]
+# The base body against a swinging door, as (top above panda_link0 [m], radius [m]) layers, from the Panda's
+# collision meshes: link0's foot (r 0.155 m, to 0.1 m), link0/link1's column (r 0.055 m), and link1's
+# joint-2 housing (0.3-0.39 m), a capsule of radius 0.055 m reaching 0.13 m out along the joint-2 axis,
+# across the arm's reach.
+BASE_BODY_PROFILE = ((0.10, 0.155), (0.30, 0.055), (0.39, 0.055))
+HOUSING_BOTTOM_M = 0.30
+HOUSING_HALF_LENGTH_M = 0.075
+COLUMN_RADIUS_M = 0.17  # the lift column under a raised base (0.24 m square, as franka_world draws it) [m]
+MIN_COLUMN_HEIGHT_M = 0.01  # a base lower than this stands on the floor: no column
 # Top of the base's body above panda_link0 [m]: link0 and link1 (collision meshes up to 0.388 m) only turn
 # about the base z axis. A box whose bottom lies above it (plus BASE_CLEARANCE_M) does not keep the base off
 # the floor beneath it; the arm's links up there are for the fine IK's collision limit and the start check.
@@ -84,20 +96,34 @@ class PlacementGrid:
             search raise the arm on its mobile base's column (0.25 or 0.5 m, as a Franka on a
             mobile platform or a table stands) to reach a microwave on a counter or a fridge
             handle a floor-mounted arm cannot; (0.0,) keeps it on the floor.
+        high_heights_m: heights of panda_link0 [m] searched only where no base at ``heights_m`` stands clear
+            with the whole path in reach (a high target: a wall cabinet's lift-up door), so that a path the
+            usual heights reach keeps its low base; () searches none.
     """
 
     distances_m: tuple[float, ...] = (0.4, 0.5, 0.6, 0.7, 0.8)
     laterals_m: tuple[float, ...] = (-0.45, -0.3, -0.15, 0.0, 0.15, 0.3, 0.45)
     yaws_rad: tuple[float, ...] = (-0.4, 0.0, 0.4)
     heights_m: tuple[float, ...] = (0.0, 0.25, 0.5)
+    high_heights_m: tuple[float, ...] = ()
 
+
+# Heights of panda_link0 [m] for targets the column's usual range (up to 0.75 m) cannot reach: a Franka on a
+# mobile base whose vertical lift has about 1 m of stroke. Measured against the 10 wall cabinets of the
+# 100-case rollouts (handles 1.49-1.55 m up, lifted to 1.84-2.11 m, the wrist centre up to 2.31 m, the counter
+# keeping the base >= 0.5 m back): at 90 % of the opening (the planner's second opening fraction) each has a
+# base in reach at 1.25 m; the whole opening of three of them needs more (1.375 m), taller than such a lift.
+HIGH_LIFT_HEIGHTS_M = (1.0, 1.25)
 
 # Searched when PlacementGrid() has no base in reach: 0.3-0.9 m out, +-0.75 m along the front, yaw +-0.6 rad,
-# the column up to 0.75 m. A fridge door swinging 80 deg needs the base well to the side of the hinge, clear
-# of the door's sweep, and raised to its handle. Only a fallback: the default's nearer bases time better.
+# the column up to 0.75 m, and up to HIGH_LIFT_HEIGHTS_M where nothing lower reaches. A fridge door swinging
+# 80 deg needs the base well to the side of the hinge, clear of the door's sweep, and raised to its handle; a
+# wall cabinet's lift-up door, the arm raised on its lift above the counter. Only a fallback: the default's
+# nearer bases time better.
 WIDE_GRID = PlacementGrid(distances_m=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
                           laterals_m=(-0.75, -0.6, -0.45, -0.3, -0.15, 0.0, 0.15, 0.3, 0.45, 0.6, 0.75),
-                          yaws_rad=(-0.6, -0.3, 0.0, 0.3, 0.6), heights_m=(0.0, 0.25, 0.5, 0.75))
+                          yaws_rad=(-0.6, -0.3, 0.0, 0.3, 0.6), heights_m=(0.0, 0.25, 0.5, 0.75),
+                          high_heights_m=HIGH_LIFT_HEIGHTS_M)
 
 
 @dataclass(frozen=True)
@@ -105,7 +131,7 @@ class Placement:
     """The chosen base pose and its coarse-IK figures.
 
     Attributes:
-        T_world_base: base pose in the world, 4x4 (z up, on the floor).
+        T_world_base: base pose in the world, 4x4 (z up; panda_link0 on the floor or raised on the column).
         q_seed: coarse IK solution at the first path pose [rad], shape (7,): the fine IK's seed.
         max_pos_err_m: worst coarse-IK position error over the sampled poses [m].
         max_rot_err_rad: worst orientation error [rad].
@@ -148,6 +174,36 @@ def floor_blockers(boxes: list[ObstacleBox], height_m: float) -> np.ndarray:
     bottom (world z) lies below the top of the base's body, height_m + BASE_BODY_TOP_M, plus BASE_CLEARANCE_M."""
     top = height_m + BASE_BODY_TOP_M + BASE_CLEARANCE_M
     return np.array([b.T_world_box[2, 3] - b.half_extents_m[2] < top for b in boxes], bool)
+
+
+def swept_base(xys: np.ndarray, height_m: float, sweep) -> np.ndarray:
+    """Which base positions xys (C, 2) [m] with panda_link0 ``height_m`` above the floor have a point of a
+    door's sweep (executor.sweep.DoorSweep) inside their body, plus SWEEP_CLEARANCE_M: the lift column below
+    panda_link0 (COLUMN_RADIUS_M), then BASE_BODY_PROFILE; the shoulder housing lies across the direction from
+    the base to the grasp point at that door position. Returns (C,) bool."""
+    pts = np.asarray(sweep.points_world, dtype=float)
+    rel_z = pts[:, 2] - height_m
+    sel = rel_z < BASE_BODY_TOP_M
+    if height_m < MIN_COLUMN_HEIGHT_M:
+        sel &= rel_z >= 0.0
+    pts, rel_z, grasp = pts[sel], rel_z[sel], np.asarray(sweep.grasp_world, dtype=float)[sel]
+    if not len(pts):
+        return np.zeros(len(xys), bool)
+    radius = np.full(len(pts), COLUMN_RADIUS_M)
+    top = 0.0
+    for z_top, r in BASE_BODY_PROFILE:
+        radius[(rel_z >= top) & (rel_z < z_top)] = r
+        top = z_top
+    d = pts[None, :, :2] - np.asarray(xys, dtype=float)[:, None, :]  # (C, K, 2), base -> door point
+    dist = np.linalg.norm(d, axis=2)
+    housing = rel_z >= HOUSING_BOTTOM_M
+    if np.any(housing):
+        reach = grasp[None, housing, :2] - np.asarray(xys, dtype=float)[:, None, :]
+        reach /= np.maximum(np.linalg.norm(reach, axis=2, keepdims=True), 1e-9)
+        across = np.abs(reach[..., 0] * d[:, housing, 1] - reach[..., 1] * d[:, housing, 0])  # along the housing
+        along = np.abs(np.einsum("ckj,ckj->ck", reach, d[:, housing]))
+        dist[:, housing] = np.hypot(along, np.maximum(0.0, across - HOUSING_HALF_LENGTH_M))
+    return np.any(dist < radius[None, :] + SWEEP_CLEARANCE_M, axis=1)
 
 
 def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray, *,
@@ -238,7 +294,8 @@ def front_frame(T_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, *,
                  grid: PlacementGrid = PlacementGrid(), front: np.ndarray | None = None,
-                 pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD, top_k: int = TOP_K) -> list[Placement]:
+                 pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD, top_k: int = TOP_K,
+                 door_sweep=None) -> list[Placement]:
     """The base poses that reach every pose of a TCP path (M, 4, 4) in the world frame, best first
     (largest joint-limit margin of the coarse IK); at least one.
 
@@ -248,6 +305,8 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
         pin_model: Pinocchio Panda (base frame).
         grid: the candidate grid.
         front: horizontal direction out of the target's front; from the first pose's approach if None.
+        door_sweep: the space a door sweeps as the pull opens it (executor.sweep.DoorSweep), which the base's
+            body must stand clear of (swept_base); None: no door swings.
 
     Raises:
         Unreachable: no candidate stands clear with every path point in reach, or none passes the coarse IK;
@@ -261,7 +320,7 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     D, L = np.meshgrid(np.asarray(grid.distances_m, float), np.asarray(grid.laterals_m, float), indexing="ij")
     D, L = D.ravel(), L.ravel()
     xys = g[:2] + D[:, None] * n[:2] + L[:, None] * lateral[:2]  # (C, 2)
-    total = len(xys) * len(grid.yaws_rad) * len(grid.heights_m)
+    total = 0  # grid poses searched
     gaps = np.array([b.footprint_distance(xys) for b in boxes]).reshape(len(boxes), len(xys))  # (B, C) [m]
     u = pts[None, :, :2] - xys[:, None, :]
     u /= np.maximum(np.linalg.norm(u, axis=2, keepdims=True), 1e-9)
@@ -270,8 +329,15 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     facing = np.min(np.einsum("cmi,mi->cm", u, a), axis=1)  # cos(horizontal approach, base->TCP), worst pose
     cands = []
     n_clear, nearest_m = 0, np.inf  # clear bases; the smallest farthest-wrist-point distance among them [m]
-    for h in grid.heights_m:
+    for k, h in enumerate(grid.heights_m + grid.high_heights_m):
+        if k == len(grid.heights_m) and cands:
+            break  # the usual heights reach the path: no higher lift
+        total += len(xys) * len(grid.yaws_rad)
+        # A raised body level with a box (the counter below a wall cabinet; the cabinet itself, from about
+        # 1 m up) keeps the column's footprint off the box's: floor_blockers.
         clear = np.all(gaps[floor_blockers(boxes, h)] >= BASE_RADIUS_M + BASE_CLEARANCE_M, axis=0)  # (C,)
+        if door_sweep is not None and len(door_sweep):
+            clear &= ~swept_base(xys, h, door_sweep)
         shoulder = np.concatenate([xys, np.full((len(xys), 1), h + SHOULDER_BASE[2])], axis=1)
         reach = np.linalg.norm(wrist[None, :, :] - shoulder[:, None, :], axis=2)  # (C, M)
         n_clear += int(clear.sum())
@@ -307,7 +373,8 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
             break
     if not good:
         if not n_clear:
-            why = "no candidate base stands clear of the objects"
+            why = "no candidate base stands clear of the objects" + (
+                " and of the door's sweep" if door_sweep is not None and len(door_sweep) else "")
         elif not cands:
             why = (f"no candidate base clear of the objects has every wrist point in reach (the farthest "
                    f"{nearest_m:.2f} m from the shoulder at best; reach {REACH_MIN_M}-{REACH_MAX_M} m)")

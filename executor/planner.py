@@ -28,11 +28,13 @@ from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFo
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import obstacle_boxes
+from executor.path_repair import extend_to_range, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
-                               demonstrated_pull, path_from_articulation, pull_path, truncate_path)
+                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
+from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
 from executor.validate import ValidationReport, validate_trajectory
@@ -42,7 +44,15 @@ from robots.panda import Q_HOME, PandaPinocchio, load_pinocchio
 METHODS = tuple(METHOD_REQUIREMENT)
 PULL_DISTANCE_M = 0.30  # the "pull" baseline's straight pull [m]
 MIN_GUESSED_RADIUS_M = 0.05  # a static guess whose hinge passes closer to the handle turns it at most this tightly
-DWELL_S = 0.6  # grasp and release: the arm at rest while the gripper moves [s]
+# Grasp and release: the arm at rest while the gripper moves [s]. The Franka Hand's fingers move at 0.1 m/s
+# (the width, as simulated): from open (0.08 m) to a 16 mm bar takes 0.64 s, so at 0.6 s a pull started with
+# the fingers still closing and struck the bar (31 N, a sliding door in the rollouts). Long enough to close
+# fully (0.8 s) and settle.
+DWELL_S = 1.0
+# TCP acceleration cap on the pull [m/s^2], per component: the hand drags a door or drawer of several kg
+# (a sliding door's reflex tripped at 30.5 N where toppra's timing sped up and stopped at 2 m/s^2). A person
+# opening a door speeds up at about this; reaching the 0.25 m/s cap takes 0.5 s over 6 cm.
+PULL_TCP_ACC_MPS2 = 0.5
 APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
 APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
@@ -58,6 +68,18 @@ GENERATED_OPENING_CAP_RAD = 1.2
 # demonstrated opening, so 0.9 still leaves room for the execution's tracking losses.
 OPENING_FRACTIONS = (1.0, 0.9)
 FRONT_FIT_POINTS = 5000  # parent points the grasp frame's front-face fit uses (a stride subsample)
+# A hook grasp starts its pull slowly over the fingers' play in the pocket (6 mm each side in the catalogue's
+# 30 mm recessed pull, plus the demonstrated grasp's lateral error) [m]: at 0.02 m/s the fingers meet the
+# wall with ~2 N, at the pull's speed (0.2 m/s after 9 mm) with ~100 N, past the 30 N hand reflex.
+HOOK_ENGAGE_M = 0.015
+HOOK_ENGAGE_SPEED_MPS = 0.02
+# A hook cannot brake what it pushes: when the push stops, the part runs on by its own momentum and, past the
+# fingers' play, strikes them with the pocket's trailing wall (the catalogue's 4-6 kg sliding door at
+# 0.2 m/s: 55 N). Pushed at 0.1 m/s it runs on ~1.5 cm (6 N s/m, 1 N friction), about the play: the
+# rollouts' recessed pulls peak at 7-10 N.
+HOOK_PUSH_SPEED_MPS = 0.1
+# The release backs the fingertips out of the pocket, to where the grasp's tip was and this much further [m].
+HOOK_RELEASE_CLEARANCE_M = 0.005
 SHORT_RETREAT_M = 0.04  # the retreat tried when the full one (PlannerConfig.retreat_m) is out of reach [m]
 IK_RESTARTS = 1  # extra seeds (perturbed with the rng) per base if the IK misses the path
 MAX_BASES_TRIED = 3  # the fine IK tries the best bases of the placement search in turn
@@ -90,6 +112,7 @@ class PlannerConfig:
     dwell_s: float = DWELL_S
     safety: float = SAFETY_FACTOR
     max_tcp_speed_mps: float = MAX_TCP_SPEED_MPS
+    max_pull_acc_mps2: float | None = PULL_TCP_ACC_MPS2
     pos_tol_m: float = POS_TOL_M
     rot_tol_rad: float = ROT_TOL_RAD
     collision: bool = True
@@ -102,6 +125,8 @@ class PlannerConfig:
             check_number("PlannerConfig", name, getattr(self, name), positive=True)
         if not 0 < self.safety <= 1:
             raise InputError(f"planner safety factor must be in (0, 1], got {self.safety}")
+        if self.max_pull_acc_mps2 is not None:
+            check_number("PlannerConfig", "max_pull_acc_mps2", self.max_pull_acc_mps2, positive=True)
         if not self.opening_fractions or any(not 0 < f <= 1 for f in self.opening_fractions):
             raise InputError(f"opening fractions must be a non-empty sequence in (0, 1], got {self.opening_fractions!r}")
 
@@ -200,7 +225,9 @@ def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfi
     """
     if method == "memory":
         art = el.articulation
-        return demonstrated_pull(el.trajectory, spacing_m=cfg.spacing_m), art, (None if art is None else art.range)
+        pull, _ = repair_glitches(demonstrated_pull(el.trajectory, spacing_m=cfg.spacing_m), art,
+                                  spacing_m=cfg.spacing_m)
+        return pull, art, (None if art is None else art.range)
     point, approach, up = grasp_frame(graph, el)
     if method == "static":
         art = infer_articulation(el, graph.objects[el.parent_id])
@@ -216,6 +243,20 @@ def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfi
         return path_from_articulation(art, point, approach, opening, up_hint=up, spacing_m=cfg.spacing_m), art, opening
     distance = cfg.pull_distance_m if travel_m is None else travel_m
     return pull_path(point, approach, distance, up_hint=up, spacing_m=cfg.spacing_m), None, distance
+
+
+def door_sweep(graph: SceneGraph, el: ElementNode, art, grasp_path_world: np.ndarray) -> DoorSweep | None:
+    """The space a revolute articulation's door sweeps along the planned pull (executor.sweep); None for a
+    prismatic joint, no articulation, or a parent object without points."""
+    if art is None or art.type != "revolute":
+        return None
+    parent = graph.objects.get(el.parent_id)
+    if parent is None or not len(parent.points):
+        return None
+    mine = el.points if len(el.points) else grasp_path_world[:1]
+    others = [o.points for o in graph.elements.values() if o.parent_id == el.parent_id and o.id != el.id]
+    extent = door_axial_extent(art.axis_point, art.axis_direction, mine, parent.points, others)
+    return door_sweep_points(art.axis_point, art.axis_direction, grasp_path_world, extent)
 
 
 def _given_element(graph: SceneGraph, target: str, element_id: str, method: str) -> Retrieval:
@@ -296,6 +337,56 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     if clearance2 < APPROACH_CLEARANCE_M:
         raise CollisionError("approach", clearance2, (link2, obstacle2))
     return seg, clearance2
+
+
+def _time_pull(q_pull: np.ndarray, tip: TipPath, pin_model: PandaPinocchio,
+               cfg: PlannerConfig) -> tuple[TimedSegment, TimedSegment]:
+    """The "grasp" and "pull" stages along the pull's IK configurations (K, 7) [rad].
+
+    A pinch: the grasp is a dwell while the fingers close, then the whole pull is timed. A hook: the
+    grasp is the first HOOK_ENGAGE_M of the pull (TCP arc length, at least one path step) at
+    HOOK_ENGAGE_SPEED_MPS, taking up the fingers' play in the pocket against the wall they push
+    (at pull speed they would strike it), and the pull is the rest.
+    """
+    if tip.grasp.mode == "hook" and len(q_pull) >= 3:
+        k = _arc_index(tip.tcp("pull"), HOOK_ENGAGE_M)
+        engage = time_path(q_pull[: k + 1], pin_model, safety=cfg.safety, max_tcp_speed_mps=HOOK_ENGAGE_SPEED_MPS,
+                           max_tcp_acc_mps2=cfg.max_pull_acc_mps2)
+        push = time_path(q_pull[k:], pin_model, safety=cfg.safety,
+                         max_tcp_speed_mps=min(cfg.max_tcp_speed_mps, HOOK_PUSH_SPEED_MPS),
+                         max_tcp_acc_mps2=cfg.max_pull_acc_mps2)
+        return engage, push
+    pull = time_path(q_pull, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps,
+                     max_tcp_acc_mps2=cfg.max_pull_acc_mps2)
+    return dwell(q_pull[0], cfg.dwell_s), pull
+
+
+def _arc_index(T_tcp: np.ndarray, length_m: float) -> int:
+    """Index of the first pose (4x4 each, (K >= 3, 4, 4)) at least `length_m` [m] of TCP travel from the first,
+    kept within 1..K-2 so that both parts of a split path have two poses."""
+    p = T_tcp[:, :3, 3]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+    return int(np.clip(np.searchsorted(s, length_m), 1, len(T_tcp) - 2))
+
+
+def _time_release(pin_model: PandaPinocchio, q_ret: np.ndarray, T_base_ret: np.ndarray, tip: TipPath,
+                  cfg: PlannerConfig) -> tuple[TimedSegment, TimedSegment, float]:
+    """The "release" and "retreat" stages along the retreat's IK configurations (K, 7) [rad] of TCP poses
+    T_base_ret (K, 4, 4), and the retreat's largest TCP distance from its line [m].
+
+    A pinch: the release is a dwell while the fingers open, then the retreat line (RETREAT_LINE_TOL_M).
+    A hook: the release backs the fingers out of the pocket (the first fingertip reach +
+    HOOK_RELEASE_CLEARANCE_M of the line, at least one path step) at HOOK_ENGAGE_SPEED_MPS, in the
+    compliant release stage (a rubber pad dragged out along a pocket wall at speed wedges against it), and
+    the retreat is the rest, held to the line as tightly as the pre-grasp.
+    """
+    if tip.grasp.mode == "hook" and len(q_ret) >= 3:
+        k = _arc_index(T_base_ret, tip.grasp.fingertip_reach_m + HOOK_RELEASE_CLEARANCE_M)
+        out = time_path(q_ret[: k + 1], pin_model, safety=cfg.safety, max_tcp_speed_mps=HOOK_ENGAGE_SPEED_MPS)
+        retreat, dev = _line_move(pin_model, q_ret[k:], T_base_ret[k:], PREGRASP_LINE_TOL_M, cfg)
+        return out, retreat, dev
+    retreat, dev = _line_move(pin_model, q_ret, T_base_ret, RETREAT_LINE_TOL_M, cfg)
+    return dwell(q_ret[0], cfg.dwell_s), retreat, dev
 
 
 def _line_deviation(pin_model: PandaPinocchio, seg: TimedSegment, T_base_start: np.ndarray,
@@ -383,65 +474,79 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     lap("retrieve")
 
     pull_full, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
+    # Pinch a handle, or hook closed fingers into a recessed pull (a flush element on a sliding part).
+    grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
     boxes = obstacle_boxes(graph)
     pm = planning_model()
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
-    attempts = [(f, r) for f in cfg.opening_fractions for r in retreats]
-    for fraction, retreat_m in attempts:
+    # A demonstration whose tail was lost is carried on along its articulation to the range (path_repair); if
+    # the completed path is out of reach, the demonstrated one as kept is tried last.
+    pull_kept, added = pull_full, 0.0
+    if method == "memory":
+        pull_full, added = extend_to_range(pull_full, art, spacing_m=cfg.spacing_m)
+    paths = [(pull_full, f, f) for f in cfg.opening_fractions]
+    if added:
+        paths.append((pull_kept, 1.0, 1.0 - added / art.range))
+    attempts = [(path, f, of, r) for path, f, of in paths for r in retreats]
+    for path, truncate_fraction, fraction, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
         # retreat first when only the retreat was (the hand under a drop-down door backs off towards the floor).
         if retreat_m != cfg.retreat_m and not (isinstance(failure, IKFailed) and failure.stage == "retreat"):
             continue
-        tip = build_tip_path(truncate_path(pull_full, fraction), pregrasp_m=cfg.pregrasp_m,
-                             retreat_m=retreat_m, spacing_m=cfg.spacing_m)
+        pull_tip = truncate_path(path, truncate_fraction)
+        if grasp.mode == "hook":  # pushed along the articulation's line, not the tracked path
+            pull_tip = hook_pull(pull_tip, art, spacing_m=cfg.spacing_m)
+        tip = build_tip_path(pull_tip, pregrasp_m=cfg.pregrasp_m, retreat_m=retreat_m, spacing_m=cfg.spacing_m,
+                             grasp=grasp)
         na, npull, nr = len(tip.pregrasp), len(tip.pull), len(tip.retreat)
         # Boundary poses are shared: the last pre-grasp pose is the first pull pose, and so on.
         T_world_tcp = np.concatenate([tip.tcp("pregrasp"), tip.tcp("pull")[1:], tip.tcp("retreat")[1:]])
         segments = [("pregrasp", slice(0, na)), ("pull", slice(na - 1, na - 1 + npull)),
                     ("retreat", slice(na + npull - 2, na + npull - 2 + nr))]
+        sweep = door_sweep(graph, el, art, tip.tcp("pull")[:, :3, 3])
         lap("retarget")
-        bases = None
+        track = None
+        # The fallback grid is searched when the default one has no base in reach, or none the fine IK (with
+        # collisions) follows the path from.
         for grid in (cfg.grid,) + (() if cfg.fallback_grid is None else (cfg.fallback_grid,)):
             try:
                 bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=grid, pos_tol_m=cfg.pos_tol_m,
-                                     rot_tol_rad=cfg.rot_tol_rad)
-                break
+                                     rot_tol_rad=cfg.rot_tol_rad, door_sweep=sweep)
             except Unreachable as e:
                 failure = e
-        if bases is None:
-            lap("place")
-            continue
-        lap("place")
-        track = None
-        tried = 0
-        for placement in bases:
-            if tried == MAX_BASES_TRIED:
-                break
-            T_world_base = placement.T_world_base
-            T_base_world = np.linalg.inv(T_world_base)
-            pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
-            # The arm arrives at rest in q_start: a base that puts it inside furniture is no base.
-            q_start, blocked = clear_start(pm, start_poses) if boxes else (start_poses[0], None)
-            if blocked is not None:
-                failure = blocked
+                lap("place")
                 continue
-            tried += 1
-            ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
-            T_base_tcp = T_base_world @ T_world_tcp
-            q_ref = posture_reference(placement, len(T_base_tcp))
-            try:
-                track = _solve_ik(ik, q_ref, placement.q_seed, T_base_tcp, segments, rng, cfg)
-                # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
-                # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
-                t_pull = time.perf_counter()
-                pull = time_path(track.q[segments[1][1]], pin_model, safety=cfg.safety,
-                                 max_tcp_speed_mps=cfg.max_tcp_speed_mps)
-                pull_timing_s = time.perf_counter() - t_pull
+            lap("place")
+            tried = 0
+            for placement in bases:
+                if tried == MAX_BASES_TRIED:
+                    break
+                T_world_base = placement.T_world_base
+                T_base_world = np.linalg.inv(T_world_base)
+                pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
+                # The arm arrives at rest in q_start: a base that puts it inside furniture is no base.
+                q_start, blocked = clear_start(pm, start_poses) if boxes else (start_poses[0], None)
+                if blocked is not None:
+                    failure = blocked
+                    continue
+                tried += 1
+                ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
+                T_base_tcp = T_base_world @ T_world_tcp
+                q_ref = posture_reference(placement, len(T_base_tcp))
+                try:
+                    track = _solve_ik(ik, q_ref, placement.q_seed, T_base_tcp, segments, rng, cfg)
+                    # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
+                    # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
+                    t_pull = time.perf_counter()
+                    grasp_seg, pull = _time_pull(track.q[segments[1][1]], tip, pin_model, cfg)
+                    pull_timing_s = time.perf_counter() - t_pull
+                    break
+                except (IKFailed, PlanningError) as e:
+                    failure, track = e, None
+            lap("ik")
+            if track is not None:
                 break
-            except (IKFailed, PlanningError) as e:
-                failure, track = e, None
-        lap("ik")
         if track is not None:
             break
     else:
@@ -456,14 +561,14 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
     approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg)
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
-    retreat, dev = _line_move(pin_model, q_ret, T_base_tcp[segments[2][1]], RETREAT_LINE_TOL_M, cfg)
+    release, retreat, dev = _time_release(pin_model, q_ret, T_base_tcp[segments[2][1]], tip, cfg)
     w_open, w_closed = tip.open_width_m, tip.closed_width_m
     traj = assemble([
         ("approach", approach, (w_open, w_open)),
         ("pregrasp", pre, (w_open, w_open)),
-        ("grasp", dwell(q_pre[-1], cfg.dwell_s), (w_open, w_closed)),
+        ("grasp", grasp_seg, (w_open, w_closed)),
         ("pull", pull, (w_closed, w_closed)),
-        ("release", dwell(q_pull[-1], cfg.dwell_s), (w_closed, w_open)),
+        ("release", release, (w_closed, w_open)),
         ("retreat", retreat, (w_open, w_open)),
     ], T_world_base)
     lap("timing")

@@ -18,11 +18,26 @@ along -approach to the grasp pose (gripper open), "pull" from the grasp pose alo
 demonstrated (or generated) path to the release pose (gripper closed), "retreat" from the
 release pose backed off along -approach (gripper open). The joint-space "approach" move
 and the "grasp"/"release" dwells are added by the timing stage.
+
+Grasp modes (``Grasp``, chosen from the graph by ``choose_grasp``): "pinch" closes the
+fingers on a handle (``T_TIP_TCP``). "hook" takes a recessed pull, a finger pocket in the
+front: the part slides across its front (its articulation) and the element does not stand
+proud of the parent's scanned front (for a demonstrated element, its points are the region
+the demonstrator's fingers filled), so there is nothing to close the fingers on.
+The fingers stay closed throughout, the TCP is pushed along the approach until the Panda's
+fingertips are as deep as the element reaches (less HOOK_CLEARANCE_M), and the hand is
+turned a quarter turn about the approach (``T_TIP_TCP_HOOK``) so the closed fingers' thin
+side (the pads' 17.6 mm) lies across the pocket, along the demonstrator's finger axis, and
+their 30 mm side along it. The path then drags the pocket wall along (a prismatic part along
+its articulation's straight line: ``hook_pull``); releasing is backing out along -approach.
+The planner runs a hook's first centimetres and its way out of the pocket slowly, as the
+"grasp" and "release" stages (executor.planner).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -38,6 +53,11 @@ T_TIP_TCP = np.array([
     [0.0, 0.0, 0.0, 1.0],
 ])
 T_TIP_TCP.setflags(write=False)
+# T_tip_tcp of a hook grasp without insertion: tcp x = tip x (the closed fingers' thin side across the pocket),
+# tcp y = tip y. Of the two quarter turns from T_TIP_TCP this is the one that lowers joint 7 (from Q_HOME's
+# pi/4 to -pi/4, 2.1 rad inside its limit; the other turn leaves 0.5 rad).
+T_TIP_TCP_HOOK = np.eye(4)
+T_TIP_TCP_HOOK.setflags(write=False)
 
 PREGRASP_BACKOFF_M = 0.10  # pre-grasp pose behind the grasp pose, along -approach [m]
 RETREAT_BACKOFF_M = 0.10  # retreat pose behind the release pose, along -approach [m]
@@ -50,7 +70,129 @@ MIN_QUALITY_FRACTION = 0.3
 QUALITY_FLOOR = 0.05
 GRIPPER_OPEN_M = 0.08  # finger opening while free [m]
 GRIPPER_CLOSED_M = 0.0  # commanded opening while holding (the fingers stop on the handle) [m]
+# Hook grasps (see the module docstring). A hook is chosen where the part slides across its front (a prismatic
+# articulation whose axis makes at most this cosine with the approach: 60 deg or more) and the element does not
+# stand proud of that front: its points' median depth, along the approach, is at most HOOK_PROUD_MAX_M in front
+# of the parent's front surface. A bar handle's points sit 35-60 mm in front (40-55 mm standoff), a recessed
+# pull's (a demonstrated element: the region the demonstrator's fingers filled) about level with it; the scanned
+# front near a part is smeared over +-15 mm (views registered a centimetre apart), so the cut is in between.
+HOOK_MAX_AXIS_COS = 0.5
+HOOK_PROUD_MAX_M = 0.02
+# The front surface near the grasp: the median depth, along the approach, of the parent's points within this
+# radius of the grasp axis [m] (twice the pocket's height, so the face outnumbers the pocket) and within
+# FRONT_SLAB_M of the element's centroid along it (not the carcass sides further back).
+FRONT_WINDOW_RADIUS_M = 0.12
+FRONT_SLAB_M = 0.05
+FRONT_MIN_POINTS = 20  # fewer parent points near the grasp: no front estimate, a pinch
+ELEMENT_REACH_PERCENTILE = 95.0  # how deep the element reaches: this percentile of its points' depths
+# A hook's Panda fingertips stop this short of the element's deepest points [m]: for a demonstrated element,
+# where the demonstrator's fingertips were, 1-3 mm short of the pocket bottom give or take the 2 mm grasp
+# offset and the tracking error; nearer, a tilted pad's corner reaches the bottom.
+HOOK_CLEARANCE_M = 0.005
+# The Panda's finger pads end this far past panda_hand_tcp along the approach [m]: measured on the pad boxes
+# of robots.panda.panda_spec (example-robot-data's URDF), 9.5 mm; tests check it against the model.
+PANDA_FINGERTIP_Z_M = 0.0095
+GraspMode = Literal["pinch", "hook"]
+GRASP_MODES: tuple[str, ...] = ("pinch", "hook")
 _Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """How the hand takes the element (see the module docstring).
+
+    Attributes:
+        mode: "pinch" or "hook".
+        T_tip_tcp: the Panda TCP in the UMI tip frame, 4x4.
+        open_width_m: finger opening while free [m] (closed for a hook: the fingers go in closed).
+        closed_width_m: commanded finger opening while holding [m].
+        flush_depth_m: the element's median depth behind its parent's front surface [m] (negative: in front;
+            NaN where it was not measured), the figure the mode was chosen on with the articulation.
+        fingertip_reach_m: a hook's fingertips go this far past the tip along the approach [m] (NaN for a
+            pinch): backing out this far takes them back to where the grasp's tip was.
+    """
+
+    mode: GraspMode = "pinch"
+    T_tip_tcp: np.ndarray = field(default_factory=lambda: T_TIP_TCP)
+    open_width_m: float = GRIPPER_OPEN_M
+    closed_width_m: float = GRIPPER_CLOSED_M
+    flush_depth_m: float = float("nan")
+    fingertip_reach_m: float = float("nan")
+
+    def __post_init__(self):
+        if self.mode not in GRASP_MODES:
+            raise InputError(f"unknown grasp mode {self.mode!r}: choose one of {', '.join(GRASP_MODES)}")
+        T = np.array(self.T_tip_tcp, dtype=float)
+        if T.shape != (4, 4):
+            raise InputError(f"T_tip_tcp must be 4x4, got shape {T.shape}")
+        T.setflags(write=False)
+        object.__setattr__(self, "T_tip_tcp", T)
+
+
+PINCH = Grasp()
+
+
+def hook_grasp(fingertip_reach_m: float, flush_depth_m: float = float("nan")) -> Grasp:
+    """A hook grasp (fingers closed) whose Panda fingertips go ``fingertip_reach_m`` [m] past the tip along the
+    approach: the TCP sits PANDA_FINGERTIP_Z_M less far in."""
+    if not np.isfinite(fingertip_reach_m):
+        raise InputError(f"hook fingertip reach must be finite [m], got {fingertip_reach_m!r}")
+    T = T_TIP_TCP_HOOK.copy()
+    T[2, 3] = float(fingertip_reach_m) - PANDA_FINGERTIP_Z_M
+    return Grasp("hook", T, GRIPPER_CLOSED_M, GRIPPER_CLOSED_M, float(flush_depth_m), float(fingertip_reach_m))
+
+
+def flush_depth(element_points: np.ndarray, parent_points: np.ndarray, T_world_tip: np.ndarray) -> float:
+    """The element's median depth behind its parent's front surface [m], along the approach of the grasp.
+
+    Args:
+        element_points: the element's points, world frame, shape (N, 3).
+        parent_points: its parent object's points, world frame, shape (P, 3).
+        T_world_tip: the grasp pose (tip z = approach, into the front), 4x4.
+
+    Depths are measured from the tip along the approach; the front's is the median of the parent's
+    points within FRONT_WINDOW_RADIUS_M of the grasp axis and FRONT_SLAB_M of the element's median
+    depth. Returns element - front (> 0: behind the front, < 0: standing proud of it); NaN without
+    element points or without FRONT_MIN_POINTS parent points there.
+    """
+    e = np.asarray(element_points, dtype=float).reshape(-1, 3)
+    P = np.asarray(parent_points, dtype=float).reshape(-1, 3)
+    if len(e) == 0 or len(P) == 0:
+        return float("nan")
+    z, o = T_world_tip[:3, 2], T_world_tip[:3, 3]
+    d_el = float(np.median((e - o) @ z))
+    rel = P - o
+    d = rel @ z
+    lateral = np.linalg.norm(rel - d[:, None] * z, axis=1)
+    near = (lateral <= FRONT_WINDOW_RADIUS_M) & (np.abs(d - d_el) <= FRONT_SLAB_M)
+    if int(near.sum()) < FRONT_MIN_POINTS:
+        return float("nan")
+    return d_el - float(np.median(d[near]))
+
+
+def slides_across(articulation: Articulation | None, approach: np.ndarray) -> bool:
+    """Whether the articulation slides its part across the front: prismatic, its axis within
+    acos(HOOK_MAX_AXIS_COS) of perpendicular to the unit ``approach`` (3,)."""
+    if articulation is None or articulation.type != "prismatic":
+        return False
+    return abs(float(articulation.axis_direction @ np.asarray(approach, dtype=float))) <= HOOK_MAX_AXIS_COS
+
+
+def choose_grasp(element_points: np.ndarray, parent_points: np.ndarray, T_world_tip: np.ndarray,
+                 articulation: Articulation | None) -> Grasp:
+    """The grasp of an element whose pull starts at the tip pose ``T_world_tip`` (4x4).
+
+    A hook where ``articulation`` slides the part across its front (``slides_across``) and the
+    element does not stand proud of it (``flush_depth`` >= -HOOK_PROUD_MAX_M): nothing there to
+    close the fingers on, a recess to push sideways. Its Panda fingertips go as deep as the element
+    reaches (ELEMENT_REACH_PERCENTILE of its depths) less HOOK_CLEARANCE_M. Else a pinch.
+    """
+    depth = flush_depth(element_points, parent_points, T_world_tip)
+    if not (depth >= -HOOK_PROUD_MAX_M and slides_across(articulation, T_world_tip[:3, 2])):  # NaN: a pinch
+        return Grasp(flush_depth_m=depth)
+    e = np.asarray(element_points, dtype=float).reshape(-1, 3)
+    reach = float(np.percentile((e - T_world_tip[:3, 3]) @ T_world_tip[:3, 2], ELEMENT_REACH_PERCENTILE))
+    return hook_grasp(reach - HOOK_CLEARANCE_M, depth)
 
 
 @dataclass(frozen=True)
@@ -58,20 +200,28 @@ class TipPath:
     """The three Cartesian segments of an opening as UMI tip poses T_world_tip, each shape (K, 4, 4).
 
     Attributes:
-        pregrasp: pre-grasp pose -> grasp pose (last pose = grasp), gripper open.
+        pregrasp: pre-grasp pose -> grasp pose (last pose = grasp), gripper open (a hook: closed).
         pull: grasp pose (first) -> release pose (last), gripper closed.
-        retreat: release pose (first) -> backed-off pose, gripper open.
-        open_width_m: finger opening while free [m].
-        closed_width_m: commanded finger opening while holding [m].
+        retreat: release pose (first) -> backed-off pose, gripper open (a hook: closed).
+        grasp: how the hand takes the element: the TCP in the tip frame and the finger widths.
     """
 
     pregrasp: np.ndarray
     pull: np.ndarray
     retreat: np.ndarray
-    open_width_m: float = GRIPPER_OPEN_M
-    closed_width_m: float = GRIPPER_CLOSED_M
+    grasp: Grasp = PINCH
 
     SEGMENTS = ("pregrasp", "pull", "retreat")
+
+    @property
+    def open_width_m(self) -> float:
+        """Finger opening while free [m]."""
+        return self.grasp.open_width_m
+
+    @property
+    def closed_width_m(self) -> float:
+        """Commanded finger opening while holding [m]."""
+        return self.grasp.closed_width_m
 
     def segment(self, name: str) -> np.ndarray:
         if name not in self.SEGMENTS:
@@ -79,8 +229,8 @@ class TipPath:
         return getattr(self, name)
 
     def tcp(self, name: str) -> np.ndarray:
-        """The segment as Panda TCP poses T_world_tcp = T_world_tip T_TIP_TCP, shape (K, 4, 4)."""
-        return self.segment(name) @ T_TIP_TCP
+        """The segment as Panda TCP poses T_world_tcp = T_world_tip T_tip_tcp (the grasp's), shape (K, 4, 4)."""
+        return self.segment(name) @ self.grasp.T_tip_tcp
 
 
 def pose_matrix(poses_xyzw: np.ndarray) -> np.ndarray:
@@ -116,12 +266,42 @@ def _local_linear(s: np.ndarray, y: np.ndarray, w: np.ndarray, s_out: np.ndarray
     return lw @ y
 
 
+# Arc-length steps longer than this many smoothing widths are tracking gaps, bridged linearly before smoothing:
+# the tracked steps stay below it (median 5-10 mm; a stove's largest 21 mm), dropouts lie far above (the
+# 100-case rollouts: 0.09-0.35 m of arc, rotation included, in a microwave's, a fridge's and wall cabinets' demos).
+GAP_FILL_WIDTHS = 3.0
+
+
+def _fill_gaps(s: np.ndarray, y: np.ndarray, w: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples s (N,), y (N, D), weights w (N,) with linearly interpolated ones every ``step`` or less in each
+    step of s longer than GAP_FILL_WIDTHS x ``step`` (weighted like the lighter of the two ends), so that the
+    local-linear smoother sees no gap.
+
+    Where tracking dropped out (low-quality poses removed), a gap of many smoothing widths is left; there the
+    kernel fit extrapolates one side's last slope and the path ran back and forth (a wall cabinet's door:
+    19 -> 7 -> 40 -> 28 deg, 30 N against the hinge)."""
+    parts_s, parts_y, parts_w = [s[:1]], [y[:1]], [w[:1]]
+    for i in range(1, len(s)):
+        ds = s[i] - s[i - 1]
+        if ds > GAP_FILL_WIDTHS * step:
+            k = int(np.ceil(ds / step)) - 1
+            t = np.arange(1, k + 1) / (k + 1)
+            parts_s.append(s[i - 1] + t * ds)
+            parts_y.append(y[i - 1] + t[:, None] * (y[i] - y[i - 1]))
+            parts_w.append(np.full(k, min(w[i - 1], w[i])))
+        parts_s.append(s[i:i + 1])
+        parts_y.append(y[i:i + 1])
+        parts_w.append(w[i:i + 1])
+    return np.concatenate(parts_s), np.concatenate(parts_y), np.concatenate(parts_w)
+
+
 def resample(T_world_tip: np.ndarray, weights: np.ndarray | None = None, *, spacing_m: float = PATH_SPACING_M,
              smoothing_m: float = SMOOTHING_M) -> np.ndarray:
     """Resample poses (N, 4, 4) at equal arc-length steps, smoothing positions and orientations.
 
     Arc length counts translation plus ROTATION_LENGTH_M per radian, so a turn in place is
-    resampled too. ``weights`` (N,) in [0, 1] down-weight poor measurements. Returns (M, 4, 4),
+    resampled too. ``weights`` (N,) in [0, 1] down-weight poor measurements; gaps longer than
+    GAP_FILL_WIDTHS smoothing widths are bridged linearly (``_fill_gaps``). Returns (M, 4, 4),
     M >= 2; the first and last poses stay at the path's ends (local-linear fit, no shrinkage).
     """
     T = np.asarray(T_world_tip, dtype=float)
@@ -136,8 +316,9 @@ def resample(T_world_tip: np.ndarray, weights: np.ndarray | None = None, *, spac
             q[i] = -q[i]
     if smoothing_m > 0 and len(T) >= 3:
         sigma = max(smoothing_m, 1e-6)
-        pos = _local_linear(s, T[:, :3, 3], w, s_out, sigma)
-        quat = _local_linear(s, q, w, s_out, sigma)
+        s_f, y_f, w_f = _fill_gaps(s, np.concatenate([T[:, :3, 3], q], axis=1), w, sigma)
+        fit = _local_linear(s_f, y_f, w_f, s_out, sigma)
+        pos, quat = fit[:, :3], fit[:, 3:]
     else:
         pos = np.stack([np.interp(s_out, s, T[:, i, 3]) for i in range(3)], axis=1)
         quat = np.stack([np.interp(s_out, s, q[:, i]) for i in range(4)], axis=1)
@@ -234,6 +415,32 @@ def pull_path(grasp_point: np.ndarray, approach_dir: np.ndarray, distance: float
     return out
 
 
+def hook_pull(pull_tip: np.ndarray, articulation: Articulation | None, *,
+              spacing_m: float = PATH_SPACING_M) -> np.ndarray:
+    """A hook grasp's pull segment (tip poses (M, 4, 4), grasp first) from a pull segment ``pull_tip``.
+
+    Fingers hooked into a pocket only push its wall; they neither hold the part nor tolerate depth
+    errors a held handle absorbs: the tracked path's centimetre noise along the approach would pull
+    them out of a 13 mm pocket or drive them into its bottom, and its stalls would let the part run
+    ahead and strike them. So a prismatic part is pushed along a straight line: the first pose
+    translated along ``articulation``'s axis as far as ``pull_tip`` goes along it. A revolute part,
+    or none known, keeps ``pull_tip``.
+    """
+    pull = np.asarray(pull_tip, dtype=float)
+    if pull.ndim != 3 or pull.shape[1:] != (4, 4) or len(pull) < 2:
+        raise InputError(f"pull path must have shape (M >= 2, 4, 4), got {pull.shape}")
+    if articulation is None or articulation.type != "prismatic":
+        return pull
+    d = articulation.axis_direction
+    length = float((pull[-1, :3, 3] - pull[0, :3, 3]) @ d)
+    if not length > 0:
+        return pull
+    n = max(2, int(np.ceil(length / spacing_m)) + 1)
+    out = np.tile(pull[0], (n, 1, 1))
+    out[:, :3, 3] += np.linspace(0.0, length, n)[:, None] * d
+    return out
+
+
 def truncate_path(T_world_tip: np.ndarray, fraction: float) -> np.ndarray:
     """The first ``fraction`` (0, 1] of a path (M, 4, 4) by arc length (translation + ROTATION_LENGTH_M per
     radian; for an arc about a fixed axis that is the same fraction of the opening angle); >= 2 poses."""
@@ -256,8 +463,12 @@ def _backoff_line(T_end: np.ndarray, backoff_m: float, spacing_m: float, towards
 
 
 def build_tip_path(pull_tip: np.ndarray, *, pregrasp_m: float = PREGRASP_BACKOFF_M, retreat_m: float = RETREAT_BACKOFF_M,
-                   spacing_m: float = PATH_SPACING_M) -> TipPath:
-    """Wrap a pull segment (tip poses (M, 4, 4), grasp first) with the pre-grasp approach line and the retreat line."""
+                   spacing_m: float = PATH_SPACING_M, grasp: Grasp = PINCH) -> TipPath:
+    """Wrap a pull segment (tip poses (M, 4, 4), grasp first) with the pre-grasp approach line and the retreat line.
+
+    ``grasp``: how the hand takes the element (``choose_grasp``); a hook's lines are the same approach-axis
+    lines, run with the fingers closed (in and out of the pocket).
+    """
     pull = np.asarray(pull_tip, dtype=float)
     if pull.ndim != 3 or pull.shape[1:] != (4, 4) or len(pull) < 2:
         raise InputError(f"pull path must have shape (M >= 2, 4, 4), got {pull.shape}")
@@ -265,4 +476,5 @@ def build_tip_path(pull_tip: np.ndarray, *, pregrasp_m: float = PREGRASP_BACKOFF
         pregrasp=_backoff_line(pull[0], pregrasp_m, spacing_m, towards_end=True),
         pull=pull,
         retreat=_backoff_line(pull[-1], retreat_m, spacing_m, towards_end=False),
+        grasp=grasp,
     )

@@ -1,15 +1,21 @@
-"""Base placement reach: boxes hanging above the base's body leave the floor beneath them free, and a level
-hand low in front of the base is reached with the wrist turned over (executor.placement)."""
+"""Base placement reach: boxes hanging above the base's body leave the floor beneath them free, a level
+hand low in front of the base is reached with the wrist turned over, and a wall cabinet's lift-up door is
+reached from the lift's high heights, searched only where nothing lower reaches (executor.placement)."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from artisg.memory import Articulation
 from executor.errors import Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD
 from executor.obstacles import ObstacleBox
-from executor.placement import (BASE_BODY_TOP_M, BASE_CLEARANCE_M, BASE_RADIUS_M, COARSE_TOL_FACTOR, Q_WRIST_OVER,
-                                coarse_ik, coarse_ik_seeded, floor_blockers, ranked_bases)
+from executor.placement import (BASE_BODY_TOP_M, BASE_CLEARANCE_M, BASE_RADIUS_M, COARSE_TOL_FACTOR,
+                                HIGH_LIFT_HEIGHTS_M, Q_WRIST_OVER, WIDE_GRID, coarse_ik, coarse_ik_seeded,
+                                floor_blockers, ranked_bases)
 from executor.planner import pinocchio_model
+from executor.retarget import build_tip_path, path_from_articulation
 from robots.panda import Q_HOME
 
 FRONT_Y_M = 1.0  # the handles' y in the world; their fronts face -y [m]
@@ -18,6 +24,14 @@ NEAR_M = 0.01  # just above / below the base body's top [m]
 HOME_MISS_M = 0.02  # Q_HOME's branch misses a low level pose by at least this [m]
 COARSE_POS_TOL_M = COARSE_TOL_FACTOR * POS_TOL_M
 COARSE_ROT_TOL_RAD = COARSE_TOL_FACTOR * ROT_TOL_RAD
+# A wall cabinet above a counter, as in the rollouts' kitchens (artisg.sim.catalogue.wall_cabinet; the 100-case
+# rollouts' case 24: bottom 1.48 m, 0.59 m tall, handle 1.55 m up, a 1.62 rad opening) [m, rad].
+CABINET_BOTTOM_M, CABINET_TOP_M, CABINET_DEPTH_M = 1.45, 2.0, 0.33
+COUNTER_TOP_M, COUNTER_OUT_M = 0.9, 0.18  # the counter's top, and how far its front stands out of the cabinet's
+HINGE_Z_M = 1.99  # the lift-up door's hinge, along the cabinet's top-front edge
+HANDLE_Z_M, HANDLE_OUT_M = 1.5, 0.03  # the bar handle near the door's bottom edge, standing out of the front
+OPENING_RAD = 1.35  # 90 % of a 1.5 rad opening: the planner's second opening fraction
+LIFTED_BELOW_HINGE_M = 0.1  # the pull lifts the handle to within this of the hinge's height
 
 
 def level_path(z_m: float, x_from_m: float, x_to_m: float, n: int = 30) -> np.ndarray:
@@ -82,3 +96,56 @@ def test_a_low_sliding_door_handle_gets_a_base(pin_model):
 def test_a_handle_out_of_reach_says_how_far_the_wrist_is(pin_model):
     with pytest.raises(Unreachable, match=r"every wrist point in reach \(the farthest \d\.\d\d m"):
         ranked_bases(level_path(2.5, 0.0, 0.2), [], pin_model)  # 2.5 m up: beyond the column and the arm
+
+
+def upright_box(name: str, lo_m, hi_m) -> ObstacleBox:
+    """An axis-aligned box from corner lo_m to corner hi_m (3,) in the world [m]."""
+    lo, hi = np.asarray(lo_m, float), np.asarray(hi_m, float)
+    T = np.eye(4)
+    T[:3, 3] = 0.5 * (lo + hi)
+    return ObstacleBox(name, T, 0.5 * (hi - lo))
+
+
+def wall_cabinet_scene() -> tuple[np.ndarray, list[ObstacleBox]]:
+    """The TCP path (pre-grasp, pull, retreat; (M, 4, 4), world) that lifts a wall cabinet's door (front at
+    FRONT_Y_M facing -y, hinged along its top-front edge) by OPENING_RAD, and the boxes of the cabinet and of
+    the counter below it."""
+    art = Articulation("revolute", np.array([0.0, FRONT_Y_M, HINGE_Z_M]), np.array([-1.0, 0.0, 0.0]), OPENING_RAD)
+    pull = path_from_articulation(art, np.array([0.0, FRONT_Y_M - HANDLE_OUT_M, HANDLE_Z_M]),
+                                  np.array([0.0, 1.0, 0.0]), OPENING_RAD,
+                                  up_hint=np.array([1.0, 0.0, 0.0]))  # a horizontal bar along x
+    tip = build_tip_path(pull)
+    T = np.concatenate([tip.tcp("pregrasp"), tip.tcp("pull")[1:], tip.tcp("retreat")[1:]])
+    back = FRONT_Y_M + CABINET_DEPTH_M
+    cabinet = upright_box("wall_cabinet", [-0.4, FRONT_Y_M, CABINET_BOTTOM_M], [0.4, back, CABINET_TOP_M])
+    counter = upright_box("counter", [-1.5, FRONT_Y_M - COUNTER_OUT_M, 0.0], [1.5, back, COUNTER_TOP_M])
+    return T, [cabinet, counter]
+
+
+def test_a_raised_base_keeps_its_column_off_boxes_level_with_its_body():
+    _, (cabinet, counter) = wall_cabinet_scene()
+    for h in HIGH_LIFT_HEIGHTS_M:
+        assert floor_blockers([counter], h).tolist() == [True]  # the column stands on the floor beside it
+        body_top = h + BASE_BODY_TOP_M + BASE_CLEARANCE_M
+        assert floor_blockers([cabinet], h).tolist() == [body_top > CABINET_BOTTOM_M]
+
+
+def test_a_wall_cabinet_door_is_reached_from_the_lift_raised_high(pin_model):
+    T, boxes = wall_cabinet_scene()
+    assert T[:, 2, 3].max() > HINGE_Z_M - LIFTED_BELOW_HINGE_M
+    with pytest.raises(Unreachable, match="every wrist point in reach"):
+        ranked_bases(T, boxes, pin_model, grid=replace(WIDE_GRID, high_heights_m=()))  # the column up to 0.75 m
+    bases = ranked_bases(T, boxes, pin_model, grid=WIDE_GRID)
+    best = bases[0]
+    assert best.T_world_base[2, 3] in HIGH_LIFT_HEIGHTS_M
+    assert best.max_pos_err_m < COARSE_POS_TOL_M and best.max_rot_err_rad < COARSE_ROT_TOL_RAD
+    for b in bases:  # every base's column stands clear of the counter's footprint, and of the cabinet's
+        for box in boxes:
+            assert box.footprint_distance(b.T_world_base[:2, 3])[0] >= BASE_RADIUS_M + BASE_CLEARANCE_M
+
+
+def test_the_high_heights_are_searched_only_where_nothing_lower_reaches(pin_model):
+    bases = ranked_bases(level_path(0.54, 0.0, 0.45), [], pin_model, grid=WIDE_GRID)
+    assert bases[0].T_world_base[2, 3] in WIDE_GRID.heights_m
+    per_height = len(WIDE_GRID.distances_m) * len(WIDE_GRID.laterals_m) * len(WIDE_GRID.yaws_rad)
+    assert bases[0].n_candidates == per_height * len(WIDE_GRID.heights_m)  # grid poses searched

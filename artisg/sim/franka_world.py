@@ -64,20 +64,26 @@ class RobotStateError(InputError):
     """The simulated robot was used out of order (command before connect, after stop)."""
 
 
+# The lift column under a raised base: square, inside the planner's footprint disc (executor.placement
+# BASE_RADIUS_M 0.15 m: the corners at 0.17 m stay within its BASE_CLEARANCE_M) and its pedestal box for the arm
+# (executor.ik PEDESTAL_HALF_WIDTH_M 0.15 m).
 PEDESTAL_HALF_SIDE_M = 0.12
-PEDESTAL_MIN_HEIGHT_M = 0.01
+PEDESTAL_MIN_HEIGHT_M = 0.01  # a base lower than this [m] stands on the floor: no column
 
 
 def _add_pedestal(spec, T_world_base: np.ndarray) -> None:
-    """A column under a raised base (a mobile base's lift): drawn, and colliding with nothing (the arm's
-    links cannot reach it below their own base; the planner does not know it)."""
+    """A column from the floor up to a raised base (a mobile base's lift, up to 1.25 m: executor.placement
+    HIGH_LIFT_HEIGHTS_M). A world geom: it collides with the arm folded down onto it (links 2-7, which the
+    planner keeps off it, the hand and fingers), not with panda_link0/link1 standing on it (FLOOR_LINKS are
+    excluded from the world body); like the furniture it makes no contact with the static scene, whose
+    footprint the placement keeps it off."""
     z = float(T_world_base[2, 3])
     if z < PEDESTAL_MIN_HEIGHT_M:
         return
     spec.worldbody.add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX,
                             size=[PEDESTAL_HALF_SIDE_M, PEDESTAL_HALF_SIDE_M, z / 2],
                             pos=[float(T_world_base[0, 3]), float(T_world_base[1, 3]), z / 2],
-                            rgba=[0.35, 0.35, 0.38, 1.0], contype=0, conaffinity=0)
+                            rgba=[0.35, 0.35, 0.38, 1.0])
 
 
 class FrankaSimWorld:
