@@ -20,6 +20,7 @@ from artisg.tracking.pose_filter import (
     filter_poses,
 )
 from artisg.tracking.lost_end import complete_lost_end
+from artisg.tracking.slam_step import SlamStep, filter_undoing_steps
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
 from robots.tracking_sphere import REFINEMENTS, MarkerLayout
 
@@ -47,6 +48,9 @@ class TrackOptions:
         complete_lost_end: with `smooth`, predict the grasped frames after the last measurement
             along the joint the measured part shows (artisg.tracking.lost_end), instead of holding
             the last pose; they stay "predicted" with quality 0.
+        undo_slam_steps: find SLAM relocalisations during the grasp (a step of the measured sphere
+            positions at a frame the gate rejected, artisg.tracking.slam_step) and take them off the
+            later measurements before filtering again.
     """
 
     refinement: str = "edges"
@@ -55,6 +59,7 @@ class TrackOptions:
     filter: PoseFilterParams = field(default_factory=PoseFilterParams)
     disambiguate: bool = True
     complete_lost_end: bool = True
+    undo_slam_steps: bool = True
 
     def __post_init__(self):
         if self.refinement not in REFINEMENTS:
@@ -81,6 +86,8 @@ class TrackResult:
             pixels (x right, y down; row 4k+j is corner j of the frame's k-th matched marker, cv2.aruco
             order), shape (4M, 2), (0, 2) when none; None when the tracker did not keep them.
             Recordings draw them on the head-camera images.
+        slam_steps: the SLAM relocalisations found and taken off the measurements (and so off
+            `raw_poses`) before the final filter pass.
     """
 
     trajectory: Trajectory
@@ -92,6 +99,7 @@ class TrackResult:
     grasped: np.ndarray
     registration: Registration
     detected_corners_px: tuple[np.ndarray, ...] | None = None
+    slam_steps: tuple[SlamStep, ...] = ()
 
     @property
     def frame(self) -> str:
@@ -215,7 +223,11 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         raise TrackingError(f"{getattr(demo, 'root', 'demo')}: no frame shows {opts.min_markers}+ sphere markers")
     if alternatives and opts.disambiguate:
         _disambiguate_single_markers(t, T_meas, cov, alternatives, opts)
-    track = filter_poses(t, T_meas, cov, params=opts.filter, smooth=opts.smooth)
+    if opts.undo_slam_steps:
+        track, T_meas, steps = filter_undoing_steps(t, T_meas, cov, params=opts.filter, smooth=opts.smooth,
+                                                    search=np.asarray(demo.grasped, dtype=bool))
+    else:
+        track, steps = filter_poses(t, T_meas, cov, params=opts.filter, smooth=opts.smooth), []
     T_sphere_tip = np.asarray(demo.T_sphere_tip, dtype=float)
     T_world_tip = track.T_world @ T_sphere_tip
     poses = np.concatenate([T_world_tip[:, :3, 3], continuous_quaternions(
@@ -229,7 +241,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
     result = TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
-                         np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px))
+                         np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px), tuple(steps))
     if opts.smooth and opts.complete_lost_end:
         result = _complete_lost_end(result, T_world_tip, opts)
     return result

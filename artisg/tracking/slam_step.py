@@ -1,0 +1,148 @@
+"""Finding and undoing a SLAM relocalisation (a step in the camera's world pose) in a sphere track.
+
+When the head camera's SLAM relocalises, every later T_world_cam is offset by a constant
+translation, and so is every later measured sphere position: the hand did not move, the frame
+did. When the step is large for the filter's uncertainty, its gate rejects the first offset
+measurement, the next ones pass (their innovation shrinks as the filter walks over to them),
+and the smoother bends the track into a ramp. On a short arc (a drop-down door whose end the camera loses) the ramp alone
+stretches the fitted radius by several centimetres.
+
+A step is told from a bad detection (a one-frame spike) and from a real change of motion (a
+kink: the position stays continuous) by fitting a line in time to the measured sphere positions
+just before a rejected frame and to those just after it: a relocalisation leaves the two lines
+apart at the rejected frame's time, a spike or a kink does not. The measurements from the step
+on are then moved back by it, so the whole track stays in the frame the registration (made at
+the start of the demonstration, at the anchor) holds. Translation only: a rotation step would
+also move the sphere about the camera, which this does not model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from artisg.tracking.pose_filter import STATUS_REJECTED, FilteredTrack, PoseFilterParams, filter_poses
+
+# Each side's line is fitted over the measured frames this close to the rejected one [s]: short
+# enough that a hand's motion is nearly constant-velocity within it (30 fps: ~9 frames).
+STEP_WINDOW_S = 0.3
+# Fewest measured frames on each side of a step; a line through 2 has no residual to judge it by.
+MIN_SIDE_FRAMES = 3
+# Smallest step undone [m]: half the benchmark fault set's 2 cm relocalisation. Not a noise bound
+# by itself: an isolated rejection in a clean dynamic-view demonstration (drawer 004) left a
+# 1.2 cm gap between its two lines; STEP_CHI2_3DOF is what refuses that one.
+MIN_STEP_M = 0.01
+# chi-square(3) quantile 1 - 1e-6: a continuous track is taken for a step once in 10^6 tests. The
+# 1 - 1e-4 quantile (21.1) took a clean dynamic-view drawer demonstration's isolated rejection (a
+# 1.2 cm gap, chi2 23) for a step; the fault set's 2 cm relocalisation gave chi2 133.
+STEP_CHI2_3DOF = 30.66
+
+
+@dataclass(frozen=True)
+class SlamStep:
+    """A relocalisation found in a track: from frame `frame` on, positions are `offset_m` (3,) [m] off."""
+
+    frame: int
+    offset_m: np.ndarray
+    chi2: float
+
+
+def _line_at(t: np.ndarray, x: np.ndarray, t0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Value at t0 of per-axis lines fitted to x (n, 3) over t (n,), and its variance per axis (3,)."""
+    tc = t - t0
+    A = np.stack([np.ones_like(tc), tc], axis=1)
+    coef, *_ = np.linalg.lstsq(A, x, rcond=None)
+    resid = x - A @ coef
+    dof = max(len(t) - 2, 1)
+    s2 = np.sum(resid ** 2, axis=0) / dof
+    AtA_inv = np.linalg.inv(A.T @ A)
+    return coef[0], s2 * AtA_inv[0, 0]
+
+
+def find_slam_steps(t: np.ndarray, p_world: np.ndarray, candidates: np.ndarray,
+                    position_var_m2: np.ndarray) -> list[SlamStep]:
+    """Steps of a measured position track at candidate frames.
+
+    Args:
+        t: timestamps (N,) [s].
+        p_world: measured positions (N, 3) [m], NaN where a frame has none.
+        candidates: frames (K,) to test (the filter's isolated rejections).
+        position_var_m2: per-frame measurement variance of each position axis (N,) [m^2]; a floor
+            on the lines' scatter, so a side whose few points happen to be collinear is not
+            taken for exact.
+
+    A candidate k is a step when the line through the measurements of the STEP_WINDOW_S before it
+    and the line through those of the STEP_WINDOW_S after it, both evaluated at t[k], are more
+    than MIN_STEP_M apart and further than STEP_CHI2_3DOF in their combined variance. Frame k
+    itself is left out of both lines, so a one-frame spike there leaves them together.
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(p_world, float)
+    has = np.all(np.isfinite(p), axis=1)
+    steps: list[SlamStep] = []
+    for k in np.asarray(candidates, int):
+        before = np.flatnonzero(has & (t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
+        after = np.flatnonzero(has & (t > t[k]) & (t <= t[k] + STEP_WINDOW_S))
+        if len(before) < MIN_SIDE_FRAMES or len(after) < MIN_SIDE_FRAMES or not has[k]:
+            continue
+        xb, vb = _line_at(t[before], p[before], t[k])
+        xa, va = _line_at(t[after], p[after], t[k])
+        floor_b = float(np.mean(position_var_m2[before])) / len(before)
+        floor_a = float(np.mean(position_var_m2[after])) / len(after)
+        var = np.maximum(vb, floor_b) + np.maximum(va, floor_a)
+        d = xa - xb
+        chi2 = float(np.sum(d ** 2 / var))
+        if np.linalg.norm(d) > MIN_STEP_M and chi2 > STEP_CHI2_3DOF:
+            steps.append(SlamStep(int(k), d, chi2))
+    return steps
+
+
+def isolated_rejections(status: np.ndarray, has_measurement: np.ndarray, rejected: str) -> np.ndarray:
+    """Frames (K,) whose measurement was rejected while the previous and the next measured frames' were
+    not: where a step the filter then walks over begins, or a one-frame spike. A run of rejections is
+    left out: it is a run of wrong detections (or a step the filter restarts on, whose track is
+    already cut there)."""
+    m = np.flatnonzero(np.asarray(has_measurement, bool))
+    s = np.asarray(status)
+    return np.array([m[i] for i in range(1, len(m) - 1)
+                     if s[m[i]] == rejected and s[m[i - 1]] != rejected and s[m[i + 1]] != rejected], dtype=int)
+
+
+def undo_slam_steps(T_world: np.ndarray, steps: list[SlamStep]) -> np.ndarray:
+    """Poses (N, 4, 4) with each step's offset taken off the positions of its frame and all later ones."""
+    out = np.array(T_world, dtype=float)
+    for s in steps:
+        out[s.frame:, :3, 3] -= s.offset_m
+    return out
+
+
+def filter_undoing_steps(t: np.ndarray, T_meas: np.ndarray, cov_meas: np.ndarray, *,
+                         params: PoseFilterParams | None = None, smooth: bool = True,
+                         search: np.ndarray | None = None) -> tuple[FilteredTrack, np.ndarray, list[SlamStep]]:
+    """filter_poses, then, if the track shows SLAM steps at frames the gate rejected, the same on the
+    measurements with the steps taken off.
+
+    Args: as filter_poses (t (N,) [s], T_meas (N, 4, 4) world-frame poses, NaN where none, cov_meas
+    (N, 6, 6) of (dp [m], dtheta [rad])), and `search`, bool (N,): the frames where a step may be
+    found (all when None). track_demo passes the grasped frames: there the tip is held to the
+    element's joint and moves smoothly; the free hand's reach and stop at the handle is not a line
+    over STEP_WINDOW_S (on the fault set's dynamic-view demonstrations, isolated rejections there
+    left lines 1.5-4 cm apart without any relocalisation).
+
+    Returns (track, measurements (N, 4, 4) as filtered, the steps found (empty: the first pass)).
+    """
+    T_meas = np.asarray(T_meas, dtype=float)
+    cov_meas = np.asarray(cov_meas, dtype=float)
+    track = filter_poses(t, T_meas, cov_meas, params=params, smooth=smooth)
+    has = np.all(np.isfinite(T_meas.reshape(len(T_meas), -1)), axis=1)
+    position_var = np.full(len(T_meas), np.nan)
+    position_var[has] = np.trace(cov_meas[has, :3, :3], axis1=1, axis2=2) / 3.0
+    candidates = isolated_rejections(track.status, has, STATUS_REJECTED)
+    if search is not None:
+        candidates = candidates[np.asarray(search, bool)[candidates]]
+    steps = find_slam_steps(t, np.where(has[:, None], T_meas[:, :3, 3], np.nan), candidates, position_var)
+    if not steps:
+        return track, T_meas, steps
+    T_fixed = undo_slam_steps(T_meas, steps)
+    return filter_poses(t, T_fixed, cov_meas, params=params, smooth=smooth), T_fixed, steps

@@ -1,0 +1,89 @@
+"""SLAM relocalisations in a sphere track: a step of the measured positions is found and taken off; a spike or a
+change of motion is not taken for one."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from artisg.tracking import filter_poses
+from artisg.tracking.slam_step import MIN_STEP_M, filter_undoing_steps, find_slam_steps
+
+FPS = 30.0
+SIGMA_POS_M = 0.001  # synthetic PnP noise per axis [m]
+SIGMA_ROT_RAD = np.deg2rad(1.0)
+# A 2.6 cm relocalisation: large enough for the gate to reject its first frame (as the fault set's 2 cm
+# jump was on dishwasher 021, d2 33 > 27.9), after which the filter walks over to the offset.
+STEP_M = np.array([-0.018, -0.009, 0.015])
+STEP_FRAME = 60
+STEP_OFFSET_TOL_M = 0.003  # found offset vs the true one (1 mm noise, lines through 9 frames each side)
+AFTER_STEP_TOL_M = 0.003  # mean smoothed position error after the step, once undone (measured 1.2 mm)
+KINK_DV_M_S = 0.3  # a hand stopping abruptly: velocity change within one frame [m/s]
+
+
+def _door(n: int):
+    """A tip sweeping 0.8 rad on a 0.3 m circle at constant rate, turning with it; (t, T (n, 4, 4))."""
+    t = np.arange(n) / FPS
+    ang = 0.8 * t / t[-1]
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, 3] = np.stack([0.3 * np.cos(ang), 0.3 * np.sin(ang), 0.5 + 0 * ang], axis=1)
+    T[:, :3, :3] = Rotation.from_rotvec(np.outer(ang, [0.0, 0.0, 1.0])).as_matrix()
+    return t, T
+
+
+def _noisy(T, rng):
+    Tm = T.copy()
+    Tm[:, :3, 3] += rng.normal(0.0, SIGMA_POS_M, (len(T), 3))
+    Tm[:, :3, :3] = Rotation.from_rotvec(rng.normal(0.0, SIGMA_ROT_RAD, (len(T), 3))).as_matrix() @ T[:, :3, :3]
+    cov = np.tile(np.diag([SIGMA_POS_M ** 2] * 3 + [SIGMA_ROT_RAD ** 2] * 3), (len(T), 1, 1))
+    return Tm, cov
+
+
+def _after_step_error(T_est, T_true):
+    return float(np.linalg.norm(T_est[STEP_FRAME:, :3, 3] - T_true[STEP_FRAME:, :3, 3], axis=1).mean())
+
+
+def test_slam_step_is_found_and_taken_off():
+    rng = np.random.default_rng(10)
+    t, T = _door(120)
+    Tm, cov = _noisy(T, rng)
+    Tm[STEP_FRAME:, :3, 3] += STEP_M
+    plain = filter_poses(t, Tm, cov)
+    track, T_fixed, steps = filter_undoing_steps(t, Tm, cov)
+    assert [s.frame for s in steps] == [STEP_FRAME]
+    assert np.linalg.norm(steps[0].offset_m - STEP_M) < STEP_OFFSET_TOL_M
+    assert _after_step_error(track.T_world, T) < AFTER_STEP_TOL_M
+    assert _after_step_error(plain.T_world, T) > np.linalg.norm(STEP_M) / 2  # what the filter alone leaves
+    np.testing.assert_allclose(T_fixed[:STEP_FRAME], Tm[:STEP_FRAME])  # the frame before the step is kept
+
+
+def test_step_outside_the_searched_frames_is_left_alone():
+    rng = np.random.default_rng(10)
+    t, T = _door(120)
+    Tm, cov = _noisy(T, rng)
+    Tm[STEP_FRAME:, :3, 3] += STEP_M
+    search = np.zeros(len(t), bool)
+    search[STEP_FRAME + 10:] = True  # e.g. the grasp starts later
+    track, T_fixed, steps = filter_undoing_steps(t, Tm, cov, search=search)
+    assert steps == [] and np.array_equal(T_fixed, Tm)
+    np.testing.assert_allclose(track.T_world, filter_poses(t, Tm, cov).T_world)
+
+
+def test_spike_and_abrupt_stop_are_not_steps():
+    rng = np.random.default_rng(12)
+    t, T = _door(120)
+    Tm, cov = _noisy(T, rng)
+    Tm[STEP_FRAME, :3, 3] += 5 * STEP_M  # one bad detection
+    _, T_fixed, steps = filter_undoing_steps(t, Tm, cov)
+    assert steps == [] and np.array_equal(T_fixed, Tm)
+    # a hand that stops within a frame: continuous position, velocity jumps by KINK_DV_M_S
+    n = 120
+    t = np.arange(n) / FPS
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = KINK_DV_M_S * np.minimum(t, t[STEP_FRAME])
+    Tm, cov = _noisy(T, rng)
+    _, _, steps = filter_undoing_steps(t, Tm, cov)
+    assert steps == []
+    var = np.full(n, SIGMA_POS_M ** 2)
+    assert find_slam_steps(t, Tm[:, :3, 3], np.array([STEP_FRAME]), var) == []  # even when tested there
+    assert MIN_STEP_M > 3 * SIGMA_POS_M  # the threshold sits well above the noise the test uses
