@@ -7,7 +7,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from artisg.tracking import filter_poses
-from artisg.tracking.slam_step import MIN_STEP_M, filter_undoing_steps, find_slam_steps
+from artisg.tracking.slam_step import MIN_STEP_M, filter_undoing_steps, find_camera_steps, find_slam_steps
 
 FPS = 30.0
 SIGMA_POS_M = 0.001  # synthetic PnP noise per axis [m]
@@ -19,6 +19,14 @@ STEP_FRAME = 60
 STEP_OFFSET_TOL_M = 0.003  # found offset vs the true one (1 mm noise, lines through 9 frames each side)
 AFTER_STEP_TOL_M = 0.003  # mean smoothed position error after the step, once undone (measured 1.2 mm)
 KINK_DV_M_S = 0.3  # a hand stopping abruptly: velocity change within one frame [m/s]
+# Camera track: white SLAM noise per axis [m] (the benchmark's dynamic-view camera tracks: 1.4-1.7 mm by
+# white_noise_var), the fault set's 2 cm relocalisation, and a head that starts swinging at the speed
+# the tabletop drawer demonstration's head did (0.9 m/s within a frame, its frames 248-260).
+SIGMA_CAM_M = 0.0015
+CAM_STEP_M = np.array([0.012, -0.014, 0.007])
+CAM_STEP_FRAME = 80
+CAM_STEP_OFFSET_TOL_M = 0.009  # found vs true offset; largest over seeds 0-299 at SIGMA_CAM_M: 8.9 mm
+SWING_SPEED_M_S = 0.9
 
 
 def _door(n: int):
@@ -87,3 +95,36 @@ def test_spike_and_abrupt_stop_are_not_steps():
     var = np.full(n, SIGMA_POS_M ** 2)
     assert find_slam_steps(t, Tm[:, :3, 3], np.array([STEP_FRAME]), var) == []  # even when tested there
     assert MIN_STEP_M > 3 * SIGMA_POS_M  # the threshold sits well above the noise the test uses
+
+
+def _swaying_head(n: int, rng: np.random.Generator):
+    """A head camera swaying a few centimetres (periods 2-4 s) with white SLAM noise; (t (n,), p (n, 3))."""
+    t = np.arange(n) / FPS
+    p = np.stack([0.03 * np.sin(2 * np.pi * t / 3.0), 0.02 * np.cos(2 * np.pi * t / 2.0),
+                  1.6 + 0.01 * np.sin(2 * np.pi * t / 4.0)], axis=1)
+    return t, p + rng.normal(0.0, SIGMA_CAM_M, p.shape)
+
+
+def test_camera_relocalisation_is_found():
+    rng = np.random.default_rng(0)
+    t, p = _swaying_head(150, rng)
+    assert find_camera_steps(t, p) == []
+    p[CAM_STEP_FRAME:] += CAM_STEP_M
+    steps = find_camera_steps(t, p)
+    assert [s.frame for s in steps] == [CAM_STEP_FRAME]
+    assert np.linalg.norm(steps[0].offset_m - CAM_STEP_M) < CAM_STEP_OFFSET_TOL_M
+    search = np.zeros(len(t), bool)
+    search[CAM_STEP_FRAME + 20:] = True  # the grasp starts after the step
+    assert find_camera_steps(t, p, search) == []
+
+
+def test_head_starting_to_swing_is_not_a_camera_step():
+    rng = np.random.default_rng(0)
+    n = 150
+    t = np.arange(n) / FPS
+    direction = np.array([0.3, -0.9, -0.3]) / np.linalg.norm([0.3, -0.9, -0.3])
+    p = np.array([0.0, 0.0, 1.6]) + np.maximum(t - t[CAM_STEP_FRAME], 0.0)[:, None] * SWING_SPEED_M_S * direction
+    p += rng.normal(0.0, SIGMA_CAM_M, p.shape)
+    keep = np.ones(n, bool)
+    keep[CAM_STEP_FRAME:CAM_STEP_FRAME + 2] = False  # two frames dropped at the kink, as at that drawer's
+    assert find_camera_steps(t[keep], p[keep]) == []

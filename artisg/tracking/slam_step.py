@@ -1,4 +1,4 @@
-"""Finding and undoing a SLAM relocalisation (a step in the camera's world pose) in a sphere track.
+"""Finding and undoing a SLAM relocalisation (a step in the camera's world pose) in a camera or sphere track.
 
 When the head camera's SLAM relocalises, every later T_world_cam is offset by a constant
 translation, and so is every later measured sphere position: the hand did not move, the frame
@@ -14,6 +14,13 @@ apart at the rejected frame's time, a spike or a kink does not. The measurements
 on are then moved back by it, so the whole track stays in the frame the registration (made at
 the start of the demonstration, at the anchor) holds. Translation only: a rotation step would
 also move the sphere about the camera, which this does not model.
+
+A relocalisation while the sphere is not measured (hidden, out of view, frames dropped) leaves no
+sphere measurement on one side to test, and a drawer's loose prediction lets it through the gate
+anyway; the camera's own SLAM track still shows it. There the test is two-sided quadratic fits in
+time over STEP_WINDOW_S (a head turning or swinging bends its track; a line would take that for a
+step), and a step is told from a head that starts or stops swinging by what jumps at the frame: a
+relocalisation moves the position and leaves the velocity continuous, a swing changes the velocity.
 """
 
 from __future__ import annotations
@@ -39,6 +46,15 @@ MIN_STEP_M = 0.01
 STEP_CHI2_3DOF = 30.66
 
 
+# Fewest camera poses on each side of a camera-track step: a quadratic has 3 coefficients per axis,
+# and 2 residual degrees of freedom per side at least keep its scatter estimate from being ~0.
+MIN_CAMERA_SIDE_FRAMES = 5
+# MAD -> standard deviation for normally distributed values.
+MAD_TO_STD = 1.4826
+# Variance of a second difference x[k+1] - 2 x[k] + x[k-1] of white noise, in units of its variance.
+SECOND_DIFFERENCE_VAR = 6.0
+
+
 @dataclass(frozen=True)
 class SlamStep:
     """A relocalisation found in a track: from frame `frame` on, positions are `offset_m` (3,) [m] off."""
@@ -58,6 +74,80 @@ def _line_at(t: np.ndarray, x: np.ndarray, t0: float) -> tuple[np.ndarray, np.nd
     s2 = np.sum(resid ** 2, axis=0) / dof
     AtA_inv = np.linalg.inv(A.T @ A)
     return coef[0], s2 * AtA_inv[0, 0]
+
+
+def _quadratic_at(t: np.ndarray, x: np.ndarray, t0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """Per-axis quadratics fitted to x (n, 3) [m] over t (n,) [s], taken at t0.
+
+    Returns (value (3,) [m], velocity (3,) [m/s], residual variance per axis (3,) [m^2], and the
+    value's and the velocity's variance factors: times a position variance [m^2] they give the
+    variance of the value [m^2] and of the velocity [m^2/s^2])."""
+    tc = t - t0
+    A = np.stack([np.ones_like(tc), tc, tc ** 2], axis=1)
+    coef, *_ = np.linalg.lstsq(A, x, rcond=None)
+    resid = x - A @ coef
+    s2 = np.sum(resid ** 2, axis=0) / max(len(t) - 3, 1)
+    AtA_inv = np.linalg.inv(A.T @ A)
+    return coef[0], coef[1], s2, AtA_inv[0, 0], AtA_inv[1, 1]
+
+
+def white_noise_var(p: np.ndarray) -> np.ndarray:
+    """Per-axis variance (3,) [m^2] of the frame-to-frame noise of a track p (N, 3) [m], from the median
+    absolute second difference: robust to the track's motion and to a few steps or swings."""
+    d2 = p[2:] - 2.0 * p[1:-1] + p[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return (MAD_TO_STD * mad) ** 2 / SECOND_DIFFERENCE_VAR
+
+
+def find_camera_steps(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray | None = None) -> list[SlamStep]:
+    """Relocalisations in a camera's SLAM track: frames from which its position is offset.
+
+    Args:
+        t: timestamps (N,) [s].
+        p_slam_cam: the camera's positions (N, 3) [m] in the SLAM frame (T_slam_cam[:, :3, 3]).
+        search: bool (N,), the frames where a step may begin (all when None).
+
+    A frame k is tested with a quadratic in time through the poses of the STEP_WINDOW_S before it
+    and one through k and the poses of the STEP_WINDOW_S after it, both taken at t[k] (a step
+    begins at k). It is a step when their positions are more than MIN_STEP_M apart, further than
+    STEP_CHI2_3DOF in the combined variance (each side's residual scatter, floored by the track's
+    white noise), and that gap is more significant than the gap of their velocities: a head that
+    starts or stops swinging within the window leaves a larger velocity gap than position gap.
+    Measured on the benchmark's dynamic-view demonstrations (grasped frames): every head-motion
+    position gap above STEP_CHI2_3DOF (chi2 31-65, 7 of them) came with a larger velocity gap (chi2
+    55-230); of the fault set's 20 two-centimetre relocalisations, 15 passed both tests (position
+    chi2 37-70), 5 did not (position chi2 21-29, or a velocity gap larger than the position gap
+    while the head swung).
+    Of steps within STEP_WINDOW_S of each other the most significant is kept.
+
+    Returns the steps, earliest first, `offset_m` (3,) [m] in the SLAM frame.
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(p_slam_cam, float)
+    frames = np.arange(len(t)) if search is None else np.flatnonzero(np.asarray(search, bool))
+    noise_var = white_noise_var(p) if len(p) >= 3 else np.zeros(3)
+    found: list[SlamStep] = []
+    for k in frames:
+        before = np.flatnonzero((t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
+        after = np.flatnonzero((t >= t[k]) & (t <= t[k] + STEP_WINDOW_S))
+        if len(before) < MIN_CAMERA_SIDE_FRAMES or len(after) < MIN_CAMERA_SIDE_FRAMES:
+            continue
+        xb, vb, s2b, cxb, cvb = _quadratic_at(t[before], p[before], t[k])
+        xa, va, s2a, cxa, cva = _quadratic_at(t[after], p[after], t[k])
+        d = xa - xb
+        if np.linalg.norm(d) <= MIN_STEP_M:
+            continue
+        s2b, s2a = np.maximum(s2b, noise_var), np.maximum(s2a, noise_var)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a noiseless track: a step is certain
+            chi2 = float(np.sum(d ** 2 / (s2b * cxb + s2a * cxa)))
+            chi2_velocity = float(np.sum((va - vb) ** 2 / (s2b * cvb + s2a * cva)))
+        if chi2 > STEP_CHI2_3DOF and chi2 > chi2_velocity:
+            found.append(SlamStep(int(k), d, chi2))
+    kept: list[SlamStep] = []
+    for s in sorted(found, key=lambda s: -s.chi2):
+        if all(abs(t[s.frame] - t[o.frame]) > STEP_WINDOW_S for o in kept):
+            kept.append(s)
+    return sorted(kept, key=lambda s: s.frame)
 
 
 def find_slam_steps(t: np.ndarray, p_world: np.ndarray, candidates: np.ndarray,

@@ -20,7 +20,7 @@ from artisg.tracking.pose_filter import (
     filter_poses,
 )
 from artisg.tracking.lost_end import complete_lost_end
-from artisg.tracking.slam_step import SlamStep, filter_undoing_steps
+from artisg.tracking.slam_step import SlamStep, filter_undoing_steps, find_camera_steps, undo_slam_steps
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
 from robots.tracking_sphere import REFINEMENTS, MarkerLayout
 
@@ -48,9 +48,11 @@ class TrackOptions:
         complete_lost_end: with `smooth`, predict the grasped frames after the last measurement
             along the joint the measured part shows (artisg.tracking.lost_end), instead of holding
             the last pose; they stay "predicted" with quality 0.
-        undo_slam_steps: find SLAM relocalisations during the grasp (a step of the measured sphere
-            positions at a frame the gate rejected, artisg.tracking.slam_step) and take them off the
-            later measurements before filtering again.
+        undo_slam_steps: find SLAM relocalisations during the grasp and take them off the later
+            frames (artisg.tracking.slam_step): first steps of the camera's SLAM track (they show
+            while the sphere is hidden or out of view), taken off the camera poses before the
+            measurements are made; then steps of the measured sphere positions at a frame the
+            gate rejected, taken off the measurements before filtering again.
     """
 
     refinement: str = "edges"
@@ -87,7 +89,8 @@ class TrackResult:
             order), shape (4M, 2), (0, 2) when none; None when the tracker did not keep them.
             Recordings draw them on the head-camera images.
         slam_steps: the SLAM relocalisations found and taken off the measurements (and so off
-            `raw_poses`) before the final filter pass.
+            `raw_poses`) before the final filter pass, earliest first; offsets in the world frame
+            the trajectory is in (the camera track's first, then the sphere track's).
     """
 
     trajectory: Trajectory
@@ -198,8 +201,14 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         raise TrackingError(f"{getattr(demo, 'root', 'demo')}: {n} frame(s); tracking needs at least 2")
     registration = register_demo(demo, T_world_anchor, gravity_aligned=gravity_aligned)
     estimator = SpherePoseEstimator(layout or demo.sphere_layout, demo.intrinsics, refinement=opts.refinement)
-    T_world_cam = registration.T_world_slam @ demo.T_world_cam
+    T_world_cam = registration.T_world_slam @ np.asarray(demo.T_world_cam, dtype=float)
     t = demo.t
+    camera_steps: list[SlamStep] = []
+    if opts.undo_slam_steps:
+        R_world_slam = registration.T_world_slam[:3, :3]
+        camera_steps = [replace(s, offset_m=R_world_slam @ s.offset_m) for s in find_camera_steps(
+            t, np.asarray(demo.T_world_cam, dtype=float)[:, :3, 3], np.asarray(demo.grasped, dtype=bool))]
+        T_world_cam = undo_slam_steps(T_world_cam, camera_steps)
     T_meas = np.full((n, 4, 4), np.nan)
     cov = np.full((n, 6, 6), np.nan)
     rms = np.full(n, np.nan)
@@ -241,7 +250,8 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
     result = TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
-                         np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px), tuple(steps))
+                         np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px),
+                         tuple(camera_steps) + tuple(steps))
     if opts.smooth and opts.complete_lost_end:
         result = _complete_lost_end(result, T_world_tip, opts)
     return result
