@@ -29,13 +29,16 @@ from robots.panda import Q_HOME, PandaPinocchio
 BASE_RADIUS_M = 0.15  # the Panda base's footprint radius [m]
 BASE_CLEARANCE_M = 0.08  # extra room between the base and any object box [m]
 SWEEP_CLEARANCE_M = 0.03  # extra room between the base body and the space a door sweeps (executor.sweep) [m]
-# The base body against a swinging door, as (top above panda_link0 [m], radius [m]) layers, from the Panda's
-# collision meshes: link0's foot (r 0.155 m, to 0.1 m), link0/link1's column (r 0.055 m), and link1's
-# joint-2 housing (0.3-0.39 m), a capsule of radius 0.055 m reaching 0.13 m out along the joint-2 axis,
-# across the arm's reach.
-BASE_BODY_PROFILE = ((0.10, 0.155), (0.30, 0.055), (0.39, 0.055))
+# The base body against a swinging door (swept_base), from the Panda's collision meshes (base frame, arm
+# reaching along +x at q1 = 0): link0's foot, to 0.1 m up, spans x -0.153..0.072 m (its cable outlet behind),
+# y +-0.094 m; above it link0/link1 are a column of radius 0.055 m; link1's joint-2 housing (0.3-0.39 m) reaches
+# 0.129 m out on the arm's right side (-y at q1 = 0), turning with q1 towards the hand.
+FOOT_TOP_M = 0.10
+FOOT_X_RANGE_M = (-0.153, 0.072)
+FOOT_HALF_WIDTH_M = 0.094
+STEM_RADIUS_M = 0.055
 HOUSING_BOTTOM_M = 0.30
-HOUSING_HALF_LENGTH_M = 0.075
+HOUSING_REACH_M = 0.129
 COLUMN_RADIUS_M = 0.17  # the lift column under a raised base (0.24 m square, as franka_world draws it) [m]
 MIN_COLUMN_HEIGHT_M = 0.01  # a base lower than this stands on the floor: no column
 # Top of the base's body above panda_link0 [m]: link0 and link1 (collision meshes up to 0.388 m) only turn
@@ -176,34 +179,46 @@ def floor_blockers(boxes: list[ObstacleBox], height_m: float) -> np.ndarray:
     return np.array([b.T_world_box[2, 3] - b.half_extents_m[2] < top for b in boxes], bool)
 
 
-def swept_base(xys: np.ndarray, height_m: float, sweep) -> np.ndarray:
-    """Which base positions xys (C, 2) [m] with panda_link0 ``height_m`` above the floor have a point of a
-    door's sweep (executor.sweep.DoorSweep) inside their body, plus SWEEP_CLEARANCE_M: the lift column below
-    panda_link0 (COLUMN_RADIUS_M), then BASE_BODY_PROFILE; the shoulder housing lies across the direction from
-    the base to the grasp point at that door position. Returns (C,) bool."""
+def swept_base(xy: np.ndarray, yaws_rad: np.ndarray, height_m: float, sweep) -> np.ndarray:
+    """Which yaws (Y,) [rad] of a base at ``xy`` (2,) [m] with panda_link0 ``height_m`` above the floor have a
+    point of a door's sweep (executor.sweep.DoorSweep) inside their body plus SWEEP_CLEARANCE_M: the lift column
+    below panda_link0 (COLUMN_RADIUS_M), link0's foot (a box in the base frame), the column of link0/link1,
+    and link1's joint-2 housing, a capsule out to the right of the direction from the base to the grasp point
+    at that door position (the arm's azimuth). Returns (Y,) bool."""
     pts = np.asarray(sweep.points_world, dtype=float)
     rel_z = pts[:, 2] - height_m
     sel = rel_z < BASE_BODY_TOP_M
     if height_m < MIN_COLUMN_HEIGHT_M:
         sel &= rel_z >= 0.0
-    pts, rel_z, grasp = pts[sel], rel_z[sel], np.asarray(sweep.grasp_world, dtype=float)[sel]
-    if not len(pts):
-        return np.zeros(len(xys), bool)
-    radius = np.full(len(pts), COLUMN_RADIUS_M)
-    top = 0.0
-    for z_top, r in BASE_BODY_PROFILE:
-        radius[(rel_z >= top) & (rel_z < z_top)] = r
-        top = z_top
-    d = pts[None, :, :2] - np.asarray(xys, dtype=float)[:, None, :]  # (C, K, 2), base -> door point
-    dist = np.linalg.norm(d, axis=2)
+    xy = np.asarray(xy, dtype=float)
+    d = pts[sel, :2] - xy  # (K, 2), base -> door point
+    rel_z, grasp = rel_z[sel], np.asarray(sweep.grasp_world, dtype=float)[sel, :2]
+    yaws = np.atleast_1d(np.asarray(yaws_rad, dtype=float))
+    if not len(d):
+        return np.zeros(len(yaws), bool)
+    cl = SWEEP_CLEARANCE_M
+    r = np.linalg.norm(d, axis=1)
+    hit = np.zeros(len(yaws), bool)
+    column = rel_z < 0.0
+    stem = (rel_z >= FOOT_TOP_M) & (rel_z < BASE_BODY_TOP_M)
+    hit |= np.any(column & (r < COLUMN_RADIUS_M + cl)) | np.any(stem & (r < STEM_RADIUS_M + cl))
     housing = rel_z >= HOUSING_BOTTOM_M
     if np.any(housing):
-        reach = grasp[None, housing, :2] - np.asarray(xys, dtype=float)[:, None, :]
-        reach /= np.maximum(np.linalg.norm(reach, axis=2, keepdims=True), 1e-9)
-        across = np.abs(reach[..., 0] * d[:, housing, 1] - reach[..., 1] * d[:, housing, 0])  # along the housing
-        along = np.abs(np.einsum("ckj,ckj->ck", reach, d[:, housing]))
-        dist[:, housing] = np.hypot(along, np.maximum(0.0, across - HOUSING_HALF_LENGTH_M))
-    return np.any(dist < radius[None, :] + SWEEP_CLEARANCE_M, axis=1)
+        reach = grasp[housing] - xy
+        reach /= np.maximum(np.linalg.norm(reach, axis=1, keepdims=True), 1e-9)
+        right = np.stack([reach[:, 1], -reach[:, 0]], axis=1)  # reach x z: the housing's side
+        u = np.clip(np.einsum("kj,kj->k", d[housing], right), 0.0, HOUSING_REACH_M - STEM_RADIUS_M)
+        gap = np.linalg.norm(d[housing] - u[:, None] * right, axis=1)
+        hit |= bool(np.any(gap < STEM_RADIUS_M + cl))
+    foot = (rel_z >= 0.0) & (rel_z < FOOT_TOP_M)
+    if np.any(foot):
+        c, s_ = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+        bx = c * d[foot, 0] + s_ * d[foot, 1]  # (Y, F) in the base frame
+        by = -s_ * d[foot, 0] + c * d[foot, 1]
+        inside = ((bx > FOOT_X_RANGE_M[0] - cl) & (bx < FOOT_X_RANGE_M[1] + cl)
+                  & (np.abs(by) < FOOT_HALF_WIDTH_M + cl))
+        hit |= np.any(inside, axis=1)
+    return hit
 
 
 def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray, *,
@@ -329,6 +344,7 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     facing = np.min(np.einsum("cmi,mi->cm", u, a), axis=1)  # cos(horizontal approach, base->TCP), worst pose
     cands = []
     n_clear, nearest_m = 0, np.inf  # clear bases; the smallest farthest-wrist-point distance among them [m]
+    n_swept = 0  # clear and in reach, but struck by the door (swept_base)
     for k, h in enumerate(grid.heights_m + grid.high_heights_m):
         if k == len(grid.heights_m) and cands:
             break  # the usual heights reach the path: no higher lift
@@ -336,8 +352,6 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
         # A raised body level with a box (the counter below a wall cabinet; the cabinet itself, from about
         # 1 m up) keeps the column's footprint off the box's: floor_blockers.
         clear = np.all(gaps[floor_blockers(boxes, h)] >= BASE_RADIUS_M + BASE_CLEARANCE_M, axis=0)  # (C,)
-        if door_sweep is not None and len(door_sweep):
-            clear &= ~swept_base(xys, h, door_sweep)
         shoulder = np.concatenate([xys, np.full((len(xys), 1), h + SHOULDER_BASE[2])], axis=1)
         reach = np.linalg.norm(wrist[None, :, :] - shoulder[:, None, :], axis=2)  # (C, M)
         n_clear += int(clear.sum())
@@ -347,8 +361,13 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
                      + FACING_WEIGHT * np.maximum(0.0, FACING_AWAY_COS - facing) + HEIGHT_COST_PER_M * h)
         for c in np.flatnonzero(clear & in_reach):
             yaw0 = np.arctan2(g[1] - xys[c, 1], g[0] - xys[c, 0])
-            for dyaw in grid.yaws_rad:
-                cands.append((float(base_cost[c] + 0.1 * abs(dyaw)), xys[c], yaw0 + dyaw, float(h)))
+            yaws = yaw0 + np.asarray(grid.yaws_rad, dtype=float)
+            swept = (swept_base(xys[c], yaws, h, door_sweep) if door_sweep is not None and len(door_sweep)
+                     else np.zeros(len(yaws), bool))
+            n_swept += int(swept.sum())
+            for dyaw, yaw, hit in zip(grid.yaws_rad, yaws, swept):
+                if not hit:
+                    cands.append((float(base_cost[c] + 0.1 * abs(dyaw)), xys[c], float(yaw), float(h)))
     cands.sort(key=lambda c: c[0])
     idx = np.unique(np.linspace(0, len(T_world_tcp) - 1, COARSE_POSES).round().astype(int))
     best_fail = (np.inf, np.inf)
@@ -373,8 +392,9 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
             break
     if not good:
         if not n_clear:
-            why = "no candidate base stands clear of the objects" + (
-                " and of the door's sweep" if door_sweep is not None and len(door_sweep) else "")
+            why = "no candidate base stands clear of the objects"
+        elif not cands and n_swept:
+            why = f"every candidate base clear of the objects and in reach ({n_swept}) is in the door's sweep"
         elif not cands:
             why = (f"no candidate base clear of the objects has every wrist point in reach (the farthest "
                    f"{nearest_m:.2f} m from the shoulder at best; reach {REACH_MIN_M}-{REACH_MAX_M} m)")

@@ -55,25 +55,32 @@ def test_sweep_points_cover_the_door_through_the_planned_opening():
 
 
 def test_the_base_body_is_kept_out_of_the_sweep_by_height_and_shape():
-    """Base positions on the door's swing: blocked where the door passes its body, not above it; the
-    shoulder housing (0.3-0.39 m) lies across the arm's reach."""
+    """Base positions on the door's swing: blocked where the door passes its body, not above it; link0's foot
+    is a box in the base frame (its cable outlet behind); link1's joint-2 housing sticks out to the arm's right."""
     angles = np.linspace(0.0, 1.5, 60)
-    inside = np.array([[0.3, 0.3]])  # 0.42 m from the hinge, the door's tip at 0.68 m passes over it
+    inside = np.array([0.3, 0.3])  # 0.42 m from the hinge, the door's tip at 0.68 m passes over it
+    yaw = np.array([0.0])
     low_door = door_sweep_points(HINGE, Z, arc(RADIUS_M, angles, 0.8), (0.03, 1.2))
     freezer = door_sweep_points(HINGE, Z, arc(RADIUS_M, angles, 1.5), (1.3, 1.9))
-    assert swept_base(inside, 0.0, low_door)[0] and swept_base(inside, 0.5, low_door)[0]
-    assert not swept_base(inside, 0.5, freezer)[0]  # body top at 0.89 m, the freezer door from 1.3 m
-    assert swept_base(inside, 1.0, freezer)[0]  # raised into it
-    # One door point at housing height, 0.1 m from the base: across the reach it is inside the housing
-    # (capsule 0.13 m out), along the reach it is clear of it (0.055 m + clearance).
-    base = np.array([[0.0, 0.0]])
-    grasp = np.array([[0.5, 0.0, 0.7]])
-    across = DoorSweep(np.array([[0.0, 0.1, 0.35]]), grasp)
-    along = DoorSweep(np.array([[0.1, 0.0, 0.35]]), grasp)
-    assert swept_base(base, 0.0, across)[0] and not swept_base(base, 0.0, along)[0]
+    assert swept_base(inside, yaw, 0.0, low_door)[0] and swept_base(inside, yaw, 0.5, low_door)[0]
+    assert not swept_base(inside, yaw, 0.5, freezer)[0]  # body top at 0.89 m, the freezer door from 1.3 m
+    assert swept_base(inside, yaw, 1.0, freezer)[0]  # raised into it
+    base = np.zeros(2)
+    grasp = np.array([[0.5, 0.0, 0.7]])  # the arm reaches along +x
+    # A door point 0.1 m from the base at housing height: on the arm's right (-y) inside the housing, on its
+    # left and in front (along the reach) clear of it.
+    right, left, front = (DoorSweep(np.array([p]), grasp) for p in ([0.0, -0.1, 0.35], [0.0, 0.1, 0.35],
+                                                                   [0.1, 0.0, 0.35]))
+    assert swept_base(base, yaw, 0.0, right)[0]
+    assert not swept_base(base, yaw, 0.0, left)[0] and not swept_base(base, yaw, 0.0, front)[0]
+    # At the floor: 0.15 m behind the base is the foot's cable outlet, 0.15 m in front is clear; turning the
+    # base half a turn swaps them.
+    behind, ahead = (DoorSweep(np.array([p]), grasp) for p in ([-0.15, 0.0, 0.05], [0.15, 0.0, 0.05]))
+    assert swept_base(base, yaw, 0.0, behind)[0] and not swept_base(base, yaw, 0.0, ahead)[0]
+    assert not swept_base(base, np.array([np.pi]), 0.0, behind)[0] and swept_base(base, np.array([np.pi]), 0.0, ahead)[0]
     # The lift column under a raised base.
     column = DoorSweep(np.array([[COLUMN_RADIUS_M - 0.01, 0.0, 0.3]]), grasp)
-    assert swept_base(base, 0.6, column)[0] and not swept_base(base, 0.0, column)[0]
+    assert swept_base(base, yaw, 0.6, column)[0] and not swept_base(base, yaw, 0.0, column)[0]
 
 
 def test_the_fridge_base_stands_clear_of_the_door_it_opens(monkeypatch):
@@ -90,7 +97,8 @@ def test_the_fridge_base_stands_clear_of_the_door_it_opens(monkeypatch):
     plan = planner.plan_open(g, "refrigerator", method="memory", seed=0)
     T = plan.T_world_base
     assert len(seen["sweep"]) > 0
-    assert not swept_base(T[None, :2, 3], float(T[2, 3]), seen["sweep"])[0]
+    yaw = np.arctan2(T[1, 0], T[0, 0])
+    assert not swept_base(T[:2, 3], np.array([yaw]), float(T[2, 3]), seen["sweep"])[0]
 
 
 SPACING_M = 0.02
