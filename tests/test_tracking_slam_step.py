@@ -3,8 +3,14 @@ change of motion is not taken for one."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_tracking import _noisy  # noqa: E402  (synthetic PnP noise and its covariance)
 
 from artisg.tracking import filter_poses
 from artisg.tracking.slam_step import MIN_STEP_M, filter_undoing_steps, find_camera_steps, find_slam_steps
@@ -39,14 +45,6 @@ def _door(n: int):
     return t, T
 
 
-def _noisy(T, rng):
-    Tm = T.copy()
-    Tm[:, :3, 3] += rng.normal(0.0, SIGMA_POS_M, (len(T), 3))
-    Tm[:, :3, :3] = Rotation.from_rotvec(rng.normal(0.0, SIGMA_ROT_RAD, (len(T), 3))).as_matrix() @ T[:, :3, :3]
-    cov = np.tile(np.diag([SIGMA_POS_M ** 2] * 3 + [SIGMA_ROT_RAD ** 2] * 3), (len(T), 1, 1))
-    return Tm, cov
-
-
 def _after_step_error(T_est, T_true):
     return float(np.linalg.norm(T_est[STEP_FRAME:, :3, 3] - T_true[STEP_FRAME:, :3, 3], axis=1).mean())
 
@@ -54,7 +52,7 @@ def _after_step_error(T_est, T_true):
 def test_slam_step_is_found_and_taken_off():
     rng = np.random.default_rng(10)
     t, T = _door(120)
-    Tm, cov = _noisy(T, rng)
+    Tm, cov = _noisy(T, rng, SIGMA_POS_M, SIGMA_ROT_RAD)
     Tm[STEP_FRAME:, :3, 3] += STEP_M
     plain = filter_poses(t, Tm, cov)
     track, T_fixed, steps = filter_undoing_steps(t, Tm, cov)
@@ -68,7 +66,7 @@ def test_slam_step_is_found_and_taken_off():
 def test_step_outside_the_searched_frames_is_left_alone():
     rng = np.random.default_rng(10)
     t, T = _door(120)
-    Tm, cov = _noisy(T, rng)
+    Tm, cov = _noisy(T, rng, SIGMA_POS_M, SIGMA_ROT_RAD)
     Tm[STEP_FRAME:, :3, 3] += STEP_M
     search = np.zeros(len(t), bool)
     search[STEP_FRAME + 10:] = True  # e.g. the grasp starts later
@@ -80,7 +78,7 @@ def test_step_outside_the_searched_frames_is_left_alone():
 def test_spike_and_abrupt_stop_are_not_steps():
     rng = np.random.default_rng(12)
     t, T = _door(120)
-    Tm, cov = _noisy(T, rng)
+    Tm, cov = _noisy(T, rng, SIGMA_POS_M, SIGMA_ROT_RAD)
     Tm[STEP_FRAME, :3, 3] += 5 * STEP_M  # one bad detection
     _, T_fixed, steps = filter_undoing_steps(t, Tm, cov)
     assert steps == [] and np.array_equal(T_fixed, Tm)
@@ -89,7 +87,7 @@ def test_spike_and_abrupt_stop_are_not_steps():
     t = np.arange(n) / FPS
     T = np.tile(np.eye(4), (n, 1, 1))
     T[:, 0, 3] = KINK_DV_M_S * np.minimum(t, t[STEP_FRAME])
-    Tm, cov = _noisy(T, rng)
+    Tm, cov = _noisy(T, rng, SIGMA_POS_M, SIGMA_ROT_RAD)
     _, _, steps = filter_undoing_steps(t, Tm, cov)
     assert steps == []
     var = np.full(n, SIGMA_POS_M ** 2)
