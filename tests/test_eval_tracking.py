@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from artisg.cli.main import main
-from artisg.eval.tracking_suite import JOINT_TYPES, _summarise, axis_errors, score_case, tracking_cases
+from artisg.eval.tracking_suite import JOINT_TYPES, _summarise, axis_errors, score_case, slam_floor, tracking_cases
 
 ANGLE_TOL_DEG = 1e-9
 DIST_TOL_M = 1e-12
@@ -28,6 +28,26 @@ def test_axis_errors_are_sign_free_and_measure_at_the_path():
     tilt = np.radians(2.0)
     _, d = axis_errors([np.sin(tilt), 0, np.cos(tilt)], [0, 0, 0], [0, 0, 1], [0, 0, 0], [0.4, 0, 1.0])
     assert abs(d - np.sin(tilt)) < DIST_TOL_M  # 1 m up a line tilted by 2 deg
+
+
+def test_slam_floor_is_the_tip_displacement_of_the_camera_pose_error():
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, 3] = [1.0, 0.0, 1.5]
+    yaw = np.radians(0.5)
+    reported = np.eye(4)  # the camera reported 2 cm off in x and turned 0.5 deg about its own position
+    reported[:3, :3] = Rotation.from_rotvec([0, 0, yaw]).as_matrix()
+    reported[:3, 3] = T_world_cam[:3, 3] + [0.02, 0.0, 0.0]
+    tip = [2.0, 0.0, 1.5]  # 1 m ahead along world x: the turn moves it 1 m * yaw along y
+    frame = {"T_world_cam": {"p": T_world_cam[:3, 3].tolist(), "q_xyzw": [0.0, 0.0, 0.0, 1.0]},
+             "T_world_tip": {"p": tip}}
+    demo = SimpleNamespace(T_world_cam=np.stack([np.eye(4), reported]))
+    floor = slam_floor(demo, [frame], np.array([1]), np.eye(4))
+    assert abs(floor - np.hypot(0.02 - (1 - np.cos(yaw)), np.sin(yaw))) < 1e-9
+    assert slam_floor(SimpleNamespace(T_world_cam=np.stack([T_world_cam])), [frame], np.array([0]), np.eye(4)) < 1e-12
 
 
 def test_cases_cover_both_types_and_several_kinds_deterministically():
@@ -76,6 +96,7 @@ def test_score_case_tracks_estimates_and_registers(rendered):
     assert scores["t_err_shape_cm"] < SCORE_SHAPE_MAX_CM <= SCORE_T_ERR_MAX_CM
     assert scores["theta_err_deg"] < SCORE_THETA_MAX_DEG
     assert math.isfinite(scores["d_err_cm"])
+    assert 0.0 < scores["t_err_slam_floor_cm"] < SCORE_T_ERR_MAX_CM  # default SLAM noise is on
     assert json.loads(truth.read_text())["frames"][0]["sphere_px"] is None  # visibility pass skipped
 
 

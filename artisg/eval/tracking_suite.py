@@ -25,6 +25,9 @@ Metrics (per case, then averaged per view and joint type):
   one (the span the camera saw; gaps inside it are interpolated), and ``seen_fraction`` the
   share of grasped frames in that span. Frames outside it are predictions (a drop-down door
   ends with the hand under the door, out of sight): ``t_err_cm`` includes them.
+  ``t_err_slam_floor_cm``: the RMS tip error the head camera's reported SLAM poses alone cause
+  (true registration, a perfect measurement of the sphere in the camera): the error no tracking
+  can remove without another absolute reference than the anchor at the start.
 - ``theta_err_deg``: angle between estimated and true axis directions, sign-free.
 - ``d_err_cm`` (revolute): distance from the true axis, at its point nearest the true tip
   path's centroid, to the estimated axis line.
@@ -169,12 +172,13 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     centroid = tip_true.mean(axis=0)
     T_world_anchor = np.array(truth["T_world_anchor"], float).reshape(4, 4) if truth["T_world_anchor"] else None
     T_world_slam_true = np.array(truth["T_world_slam"], float).reshape(4, 4)
+    slam_floor_cm = 100 * slam_floor(demo, stored, idx, T_world_slam_true)
     out: dict[str, dict] = {}
     registration, p1_slam = None, None
     if "artisg" in methods:
         m = {"type_ok": False, "t_err_cm": math.nan, "t_err_seen_cm": math.nan, "seen_fraction": math.nan,
              "t_err_tracking_cm": math.nan, "theta_err_deg": math.nan,
-             "d_err_cm": math.nan, "error": None}
+             "d_err_cm": math.nan, "t_err_slam_floor_cm": slam_floor_cm, "error": None}
         try:
             res = track_demo(demo, T_world_anchor=T_world_anchor)
             registration = res.registration
@@ -216,6 +220,24 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     return out
 
 
+def slam_floor(demo, truth_frames: list[dict], stored: np.ndarray, T_world_slam_true: np.ndarray) -> float:
+    """RMS [m] over ``truth_frames`` (their demo frame indices ``stored``) of the tip's displacement by the
+    error of the reported camera pose: E = T_world_cam_reported T_world_cam_true^-1 applied to the true tip,
+    the reported pose taken to the world with the true SLAM-to-world transform. Evaluator-only (reads truth)."""
+    from scipy.spatial.transform import Rotation
+
+    T_slam_cam = demo.T_world_cam  # (N, 4, 4), built per access
+    err = []
+    for f, k in zip(truth_frames, stored):
+        T_true = np.eye(4)
+        T_true[:3, :3] = Rotation.from_quat(f["T_world_cam"]["q_xyzw"]).as_matrix()
+        T_true[:3, 3] = f["T_world_cam"]["p"]
+        E = T_world_slam_true @ T_slam_cam[k] @ np.linalg.inv(T_true)
+        p = np.asarray(f["T_world_tip"]["p"], float)
+        err.append(E[:3, :3] @ p + E[:3, 3] - p)
+    return float(np.sqrt(np.mean(np.sum(np.square(err), axis=1)))) if err else math.nan
+
+
 def _fill_axis(m: dict, est_type: str, direction, point, joint: dict, centroid) -> None:
     m["type_ok"] = est_type == joint["type"]
     theta, d = axis_errors(direction, point, joint["direction_world"], joint["point_world"], centroid)
@@ -242,7 +264,7 @@ def _summarise(rows: list[tuple[TrackingCase, dict]], method: str) -> dict:
         keys = ["t_err_cm", "theta_err_deg"] + (["d_err_cm"] if jtype == "revolute" else [])
         if method == "artisg":
             keys += ["t_err_seen_cm", "seen_fraction", "t_err_shape_cm", "t_err_tracking_cm",
-                     "registration_at_element_cm"]
+                     "registration_at_element_cm", "t_err_slam_floor_cm"]
         entry = {k: _mean(m.get(k) for m in ms) for k in keys}
         entry["theta_err_deg_max"] = None if not ms else _max(m["theta_err_deg"] for m in ms)
         entry["n"] = len(ms)
@@ -346,7 +368,8 @@ def tracking_table(report: dict) -> str:
     if "artisg" in report["methods"]:
         for key, what in (("t_err_seen_cm", "over the span the camera saw"),
                           ("t_err_tracking_cm", "true SLAM-to-world registration"),
-                          ("t_err_shape_cm", "mean offset removed (path shape)")):
+                          ("t_err_shape_cm", "mean offset removed (path shape)"),
+                          ("t_err_slam_floor_cm", "SLAM camera-pose error alone (floor)")):
             lines.append(f"artisg T_err, {what}, P / R [cm]: " + ", ".join(
                 f"{cond} {f(s['prismatic'][key]).strip()} / {f(s['revolute'][key]).strip()}"
                 for cond, s in report["methods"]["artisg"].items()))
