@@ -100,6 +100,7 @@ class ExecutionReport:
         gripper_width_m: measured finger opening [m], shape (K,).
         stage: index into stage_names per period, shape (K,).
         saturated: periods in which a commanded torque sat at its limit.
+        parts: the reports this one joins, one per stance of a mobile base (executor.stances), or None.
         joint_opening: an evaluator's probe, not the executor's: the articulated scene joint's opening
             from its closed value per period [rad or m], shape (K,), read from the simulator's ground
             truth and attached after execution (artisg.eval.open_eval); None from execute() itself,
@@ -129,6 +130,7 @@ class ExecutionReport:
     stage: np.ndarray = field(repr=False)
     saturated: int = 0
     joint_opening: np.ndarray | None = field(default=None, repr=False)
+    parts: tuple | None = field(default=None, repr=False)
 
     @property
     def real_time_factor(self) -> float:

@@ -14,7 +14,8 @@ import numpy as np
 from artisg.errors import InputError
 
 N_ARM_JOINTS = 7
-STAGES: tuple[str, ...] = ("approach", "pregrasp", "grasp", "pull", "release", "retreat")
+# "stow": back to the rest pose after the retreat, before a mobile base drives to another stance.
+STAGES: tuple[str, ...] = ("approach", "pregrasp", "grasp", "pull", "release", "retreat", "stow")
 
 
 @dataclass(frozen=True)

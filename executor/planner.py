@@ -14,6 +14,7 @@ PREGRASP_LINE_TOL_M / RETREAT_LINE_TOL_M) (executor.timing) -> validation of eve
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -27,12 +28,13 @@ from artisg.validation import check_number
 from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
-from executor.obstacles import obstacle_boxes
+from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.path_repair import extend_to_range, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
-                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, pull_path, truncate_path)
+                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pull_path,
+                               truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
@@ -419,7 +421,8 @@ def _line_move(pin_model: PandaPinocchio, q_line: np.ndarray, T_base_line: np.nd
 def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start: np.ndarray | None = None,
               rng: np.random.Generator | None = None, seed: int = 0, encoder: TextEncoder | None = None,
               config: PlannerConfig | None = None, element_id: str | None = None,
-              travel_m: float | None = None) -> OpenPlan:
+              travel_m: float | None = None, span: tuple[float, float] = (0.0, 1.0),
+              extra_boxes: Sequence[ObstacleBox] = (), stow_boxes: Sequence[ObstacleBox] | None = None) -> OpenPlan:
     """Plan the Panda's motion to open the element ``target`` names.
 
     Args:
@@ -436,6 +439,12 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         element_id: plan for this element node instead of retrieving `target` (it must still
             carry what the method needs: TargetNotFound otherwise).
         travel_m: how far the task asks the grasp point to travel [m] (generated paths only).
+        span: plan only this part of the pull, (start, end) arc-length fractions of the whole (the part one
+            stance of a multi-stance opening takes: executor.stances); not (0, 1): no shorter-opening fallback.
+        extra_boxes: obstacles beyond the graph's (world frame): a door already opened by an earlier stance.
+        stow_boxes: None, or end with a "stow" move back to the start pose (before the base drives on),
+            kept clear of the graph's boxes, ``extra_boxes`` and these (the door as this plan leaves it);
+            where that move collides, the plan ends at the retreat as usual.
 
     Raises:
         TargetNotFound, AmbiguousTarget: retrieval failed.
@@ -476,7 +485,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     pull_full, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
     # Pinch a handle, or hook closed fingers into a recessed pull (a flush element on a sliding part).
     grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
-    boxes = obstacle_boxes(graph)
+    boxes = obstacle_boxes(graph) + list(extra_boxes)
     pm = planning_model()
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
@@ -488,6 +497,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     paths = [(pull_full, f, f) for f in cfg.opening_fractions]
     if added:
         paths.append((pull_kept, 1.0, 1.0 - added / art.range))
+    if tuple(span) != (0.0, 1.0):
+        paths = [(path_span(pull_full, float(span[0]), float(span[1])), 1.0, float(span[1]) - float(span[0]))]
     attempts = [(path, f, of, r) for path, f, of in paths for r in retreats]
     for path, truncate_fraction, fraction, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
@@ -563,14 +574,23 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
     release, retreat, dev = _time_release(pin_model, q_ret, T_base_tcp[segments[2][1]], tip, cfg)
     w_open, w_closed = tip.open_width_m, tip.closed_width_m
-    traj = assemble([
+    parts = [
         ("approach", approach, (w_open, w_open)),
         ("pregrasp", pre, (w_open, w_open)),
         ("grasp", grasp_seg, (w_open, w_closed)),
         ("pull", pull, (w_closed, w_closed)),
         ("release", release, (w_closed, w_open)),
         ("retreat", retreat, (w_open, w_open)),
-    ], T_world_base)
+    ]
+    if stow_boxes is not None:  # the arm folds back to its start pose with the door where this plan left it
+        pm.set_obstacles([b.in_frame(T_base_world) for b in [*boxes, *stow_boxes]],
+                         floor_z_m=-float(T_world_base[2, 3]))
+        try:
+            stow, _ = _approach(pm, pin_model, ik, retreat.q[-1], q_start, True, cfg)
+            parts.append(("stow", stow, (w_open, w_open)))
+        except CollisionError:  # the opened door stands in the way: the arm stays where the retreat left it
+            pass
+    traj = assemble(parts, T_world_base)
     lap("timing")
     timings["ik"] -= pull_timing_s  # the pull's timing ran inside the base loop: count it as timing
     timings["timing"] += pull_timing_s

@@ -453,6 +453,19 @@ def truncate_path(T_world_tip: np.ndarray, fraction: float) -> np.ndarray:
     return T[: max(2, int(np.searchsorted(s, fraction * s[-1], side="right")))]
 
 
+def path_span(T_world_tip: np.ndarray, start: float, end: float) -> np.ndarray:
+    """The part of a path (M, 4, 4) between the arc-length fractions ``start`` < ``end`` in [0, 1] (as
+    truncate_path measures them): from the last pose at or before ``start`` to the last at or before ``end``
+    (the end itself for 1), so that the spans (a, b) and (b, c) share their boundary pose; >= 2 poses."""
+    if not 0.0 <= start < end <= 1.0:
+        raise InputError(f"path span must satisfy 0 <= start < end <= 1, got ({start!r}, {end!r})")
+    T = np.asarray(T_world_tip, dtype=float)
+    s = _arc_length(T)
+    i0 = int(np.clip(np.searchsorted(s, start * s[-1], side="right") - 1, 0, len(T) - 2))
+    i1 = len(T) if end == 1.0 else int(np.searchsorted(s, end * s[-1], side="right"))
+    return T[i0: max(i1, i0 + 2)]
+
+
 def _backoff_line(T_end: np.ndarray, backoff_m: float, spacing_m: float, towards_end: bool) -> np.ndarray:
     """Poses along the approach axis of ``T_end`` between T_end and T_end backed off by ``backoff_m``."""
     n = max(2, int(np.ceil(backoff_m / spacing_m)) + 1)

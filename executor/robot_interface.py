@@ -70,3 +70,12 @@ class RobotInterface(Protocol):
     def stop(self) -> None:
         """Stop moving and hold (brakes or a zero-velocity hold); idempotent."""
         ...
+
+
+@runtime_checkable
+class MobileBase(Protocol):
+    """A robot whose base can drive: a Franka on a mobile platform (artisg.sim.franka_world with mobile_base)."""
+
+    def move_base(self, T_world_base: np.ndarray) -> RobotState:
+        """Drive the base to T_world_base (4x4, upright) with the arm held still; returns the state after it."""
+        ...

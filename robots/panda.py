@@ -65,6 +65,7 @@ GRIPPER_ACTUATOR_NAME = "panda_gripper"
 GRIPPER_TENDON_NAME = "panda_gripper"
 FINGER_MIMIC_NAME = "panda_finger_mimic"
 BASE_BODY_NAME = "panda_link0"
+MOUNT_BODY_NAME = "mount"  # the mocap body a mobile base mounts panda_link0 on (attach_panda(mocap=True))
 HAND_BODY_NAME = "panda_hand"
 FINGER_BODY_NAMES = ("panda_leftfinger", "panda_rightfinger")
 FINGER_PAD_GEOM_NAMES = ("panda_leftfinger_pad", "panda_rightfinger_pad")
@@ -316,7 +317,7 @@ def panda_spec() -> mujoco.MjSpec:
 
 
 def attach_panda(
-    scene_spec: mujoco.MjSpec, T_world_base: np.ndarray, prefix: str = "panda/"
+    scene_spec: mujoco.MjSpec, T_world_base: np.ndarray, prefix: str = "panda/", mocap: bool = False
 ) -> mujoco.MjsBody:
     """Insert a fresh Panda into ``scene_spec`` with its base ``panda_link0`` at T_world_base.
 
@@ -329,6 +330,8 @@ def attach_panda(
         scene_spec: the scene to extend, modified in place.
         T_world_base: 4x4 rigid transform of the robot base in the scene's world frame [m].
         prefix: name prefix, must be unique within the scene.
+        mocap: mount the base on a mocap body (``prefix + "mount"``) instead of a fixed frame, so that it
+            can be moved between physics steps (a mobile base: ``data.mocap_pos`` / ``mocap_quat``).
 
     Returns:
         The attached base body (``prefix + "panda_link0"``) in ``scene_spec``.
@@ -343,7 +346,11 @@ def attach_panda(
         raise InputError(f"scene already holds a body {prefix + BASE_BODY_NAME!r}; pick another prefix")
     quat_wxyz = np.zeros(4)
     mujoco.mju_mat2Quat(quat_wxyz, R.flatten())
-    frame = scene_spec.worldbody.add_frame(pos=T[:3, 3], quat=quat_wxyz)
+    if mocap:
+        mount = scene_spec.worldbody.add_body(name=prefix + MOUNT_BODY_NAME, mocap=True, pos=T[:3, 3], quat=quat_wxyz)
+        frame = mount.add_frame()
+    else:
+        frame = scene_spec.worldbody.add_frame(pos=T[:3, 3], quat=quat_wxyz)
     robot = _robot_spec()
     frame.attach_body(robot.body(BASE_BODY_NAME), prefix, "")
     configure_contact_options(scene_spec)

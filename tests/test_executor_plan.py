@@ -185,7 +185,7 @@ def test_memory_plan_tracks_the_demonstration_within_tolerance(memory_plan):
 def test_memory_plan_is_a_valid_staged_trajectory(memory_plan):
     traj = memory_plan.trajectory
     assert isinstance(traj, JointTrajectory) and traj.dt_s == pytest.approx(0.001)
-    assert [s[0] for s in traj.stage_spans()] == list(STAGES)
+    assert [s[0] for s in traj.stage_spans()] == [s for s in STAGES if s != "stow"]
     np.testing.assert_allclose(traj.q[0], Q_HOME)
     for name, a, b in traj.stage_spans():
         if name in ("grasp", "release"):  # dwell: arm at rest, gripper moving

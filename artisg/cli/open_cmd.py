@@ -115,6 +115,10 @@ def _print(result) -> None:
     if r["opening"] is not None and r["opening_fraction"] is not None:
         print(f"opening         {r['opening']:.3f} of target {r['opening_target']:.3f} "
               f"({100 * r['opening_fraction']:.0f} %), peak contact force {r['peak_force_n']:.1f} N")
+    if r["stances"] > 1:
+        split = result.plan.split
+        print(f"stances         {r['stances']}: pulled {100 * split:.0f} % of the path, let go, drove the base, "
+              f"took the door again")
     t = r["timings_s"]
     if "plan" in t:
         print(f"planning        {t['plan']:.2f} s" + (f", execution {t['execute_wall']:.1f} s wall for "

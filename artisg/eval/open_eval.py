@@ -45,6 +45,8 @@ class OpenResult:
         reason: None on success, else why not ("planning: IKFailed: ...", "contact_force", "opened too little").
         timings_s: planning stages, "plan", "execute_wall", "execute_sim" [s].
         real_time_factor: simulated seconds per wall second during execution.
+        stances: the base's stances (executor.stances): 2 where the door was pulled part way, let go and
+            taken again after the mobile base drove; 0 if planning failed.
     """
 
     success: bool
@@ -59,7 +61,8 @@ class OpenResult:
     reason: str | None = None
     timings_s: dict = field(default_factory=dict)
     real_time_factor: float = math.nan
-    plan: object = field(default=None, repr=False, compare=False)  # the OpenPlan (not in as_dict)
+    stances: int = 0
+    plan: object = field(default=None, repr=False, compare=False)  # the StancePlan (not in as_dict)
     report: object = field(default=None, repr=False, compare=False)  # the ExecutionReport (not in as_dict)
 
     def as_dict(self) -> dict:
@@ -172,15 +175,15 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
         element_id, travel_m: passed to executor.planner.plan_open (plan for this graph element
             instead of retrieving the text; how far a generated path moves the grasp point [m]).
     """
-    from executor.execute import execute
-    from executor.planner import plan_open
+    from executor.stances import execute_stances, plan_open_in_stances
 
     from artisg.sim.franka_world import FrankaSimWorld
 
     result = OpenResult(False, target, method)
     t0 = time.perf_counter()
     try:
-        plan = plan_open(graph, target, method=method, seed=seed, element_id=element_id, travel_m=travel_m)
+        plan = plan_open_in_stances(graph, target, method=method, seed=seed, element_id=element_id,
+                                    travel_m=travel_m)
     except ArtisgError as exc:
         result.timings_s["plan"] = time.perf_counter() - t0
         result.reason = f"planning: {type(exc).__name__}: {exc}"
@@ -189,27 +192,34 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
         return result
     result.timings_s.update({f"plan_{k}": v for k, v in plan.timings_s.items()})
     result.timings_s["plan"] = time.perf_counter() - t0
-    result.element_id = plan.element_id
+    result.element_id = plan.first.element_id
     result.plan = plan
-    element = graph.elements[plan.element_id]
+    result.stances = len(plan.stances)
+    element = graph.elements[plan.first.element_id]
     if intended_element is not None:
         joints = {j.name: j for o in scene.truth.objects for j in o.joints}
         match = (intended_element, joints[intended_element.joint])
     else:
         match = match_element(scene, element.centroid)
     if match is None:
-        result.reason = f"the chosen element {plan.element_id} is no articulated element of the scene"
+        result.reason = f"the chosen element {plan.first.element_id} is no articulated element of the scene"
         return result
     truth_el, joint = match
     result.joint = joint.name
     if opening_target is None:
         opening_target = task_opening(element, joint)
     result.opening_target = float(opening_target)
-    world = FrankaSimWorld(scene, plan.T_world_base, q_start=plan.trajectory.q[0])
+    world = FrankaSimWorld(scene, plan.first.T_world_base, q_start=plan.first.trajectory.q[0],
+                           mobile_base=len(plan.stances) > 1)
     closed = world.joint_position(joint.name)
     probe = OpeningProbe(world, joint.name, closed)
-    report = execute(plan.trajectory, probe, progress=progress)
-    report = replace(report, joint_opening=probe.series(len(report.t_s)))
+    report = execute_stances(plan, probe, progress=progress)
+    series = probe.series(len(report.t_s))
+    parts = report.parts
+    if parts:
+        ends = np.cumsum([len(p.t_s) for p in parts])[:-1]
+        parts = tuple(replace(p, joint_opening=o) for p, o in zip(parts, np.split(series, ends)))
+    report = replace(report, joint_opening=series, parts=parts)
     result.report = report
     opened = max(0.0, world.joint_position(joint.name) - closed)  # joints open with increasing value
     result.opening = float(opened)

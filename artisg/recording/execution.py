@@ -76,7 +76,8 @@ def _scalars(recorder: Recorder, path: str, t: np.ndarray, values: np.ndarray) -
 
 
 def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, limits=None,
-                     hand_force_limit_n: float | None = None, meshes: bool = True) -> None:
+                     hand_force_limit_n: float | None = None, meshes: bool = True, robot_path: str = "world/robot",
+                     t0_s: float | None = None) -> None:
     """Record one execution of `trajectory` (executor.joint_trajectory.JointTrajectory) as `report` tells it.
 
     Args:
@@ -89,6 +90,9 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
         limits: robots.limits.FrankaLimits (default FRANKA_LIMITS).
         hand_force_limit_n: the reflex threshold drawn with the force [N] (default executor.execute.HAND_FORCE_N).
         meshes: log the collision meshes (Asset3D, ~130 kB once).
+        robot_path: the entity the robot is drawn under (one per stance of a mobile base).
+        t0_s: the robot time [s] that is 0 on the timeline (default: the report's first period): a later
+            stance continues the timeline of the first.
     """
     if not recorder.enabled:
         return
@@ -105,19 +109,19 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
     T_world_base = np.asarray(trajectory.T_world_base, dtype=float)
     t_all = np.asarray(report.t_s, dtype=float)
     n = len(t_all)
-    recorder.log("world/robot", rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3]),
+    recorder.log(robot_path, rr.Transform3D(translation=T_world_base[:3, 3], mat3x3=T_world_base[:3, :3]),
                  static=True)
     tcp_id = pin_model.tcp_frame_id
     # planned path (the whole plan, even if the execution stopped early)
     sp = _stride(trajectory.dt_s, PATH_RATE_HZ)
     q_plan = _full_q(pin_model, trajectory.q[::sp], trajectory.gripper_width_m[::sp])
     planned = _fk(pin_model, q_plan, [tcp_id])[:, 0, :3, 3]
-    recorder.log("world/robot/tcp_planned", rr.LineStrips3D([planned], colors=PLANNED_COLOR, radii=0.003,
+    recorder.log(f"{robot_path}/tcp_planned", rr.LineStrips3D([planned], colors=PLANNED_COLOR, radii=0.003,
                                                             labels=["planned TCP"]), static=True)
     if n == 0:  # refused before moving (start mismatch): the plan and the outcome only
         _record_outcome(recorder, report, 0.0)
         return
-    t = t_all - t_all[0]
+    t = t_all - (t_all[0] if t0_s is None else t0_s)
     dt = float(np.median(np.diff(t))) if n > 1 else trajectory.dt_s
     q = np.asarray(report.q, dtype=float)
     width = np.asarray(report.gripper_width_m, dtype=float)
@@ -127,11 +131,11 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
     idx = np.r_[np.arange(0, n, sl), n - 1] if (n - 1) % sl else np.arange(0, n, sl)
     T_links = _fk(pin_model, _full_q(pin_model, q[idx], width[idx]), frame_ids)
     executed = _fk(pin_model, _full_q(pin_model, q[::_stride(dt, PATH_RATE_HZ)], None), [tcp_id])[:, 0, :3, 3]
-    recorder.log("world/robot/tcp_executed", rr.LineStrips3D([executed], colors=EXECUTED_COLOR, radii=0.003,
+    recorder.log(f"{robot_path}/tcp_executed", rr.LineStrips3D([executed], colors=EXECUTED_COLOR, radii=0.003,
                                                              labels=["executed TCP"]), static=True)
     mesh_dir = panda_description_dir() / "meshes" / "collision" if meshes else None
     for j, name in enumerate(LINK_FRAMES):
-        path = f"world/robot/{name}"
+        path = f"{robot_path}/{name}"
         T = T_links[:, j]
         quat = Rotation.from_matrix(T[:, :3, :3]).as_quat()  # xyzw, Rerun's order
         recorder.send_columns(path, SIM_TIME, t[idx], rr.Transform3D.columns(translation=T[:, :3, 3], quaternion=quat),
@@ -204,8 +208,10 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
 
     Args:
         recorder: where to log; returns at once when disabled.
-        plan: the executor.planner.OpenPlan, or None when planning failed (then only `result` is logged).
-        report: the executor.execute.ExecutionReport of plan.trajectory, or None when it was not executed.
+        plan: the executor.planner.OpenPlan or executor.stances.StancePlan, or None when planning failed
+            (then only `result` is logged).
+        report: the executor.execute.ExecutionReport of plan.trajectory (of a StancePlan: the joined report,
+            its ``parts`` one per executed stance), or None when it was not executed.
         result: the result document (artisg.eval.open_eval.OpenResult.as_dict(): success, opening,
             opening_target, reason...).
         graph: the scene graph the plan came from, recorded with artisg.recording.graph.record_graph.
@@ -219,10 +225,15 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
 
         record_graph(recorder, graph)
     t_end = None
+    stances = tuple(getattr(plan, "stances", ()))
+    if stances:
+        plan = stances[0]
     if plan is not None:
-        T = np.asarray(plan.T_world_base, dtype=float)
-        recorder.log("world/plan/base", rr.Points3D([T[:3, 3]], labels=["Panda base"], radii=0.04,
-                                                    colors=PLANNED_COLOR), static=True)
+        bases = [np.asarray(p.T_world_base, dtype=float)[:3, 3] for p in (stances or (plan,))]
+        recorder.log("world/plan/base", rr.Points3D(bases, radii=0.04, colors=PLANNED_COLOR,
+                                                    labels=["Panda base"] if len(bases) == 1 else
+                                                    [f"Panda base, stance {k + 1}" for k in range(len(bases))]),
+                     static=True)
         tip = plan.tip_path
         for seg in tip.SEGMENTS:
             poses = np.asarray(tip.segment(seg))
@@ -237,7 +248,11 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
         lines += ["", "planning [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in plan.timings_s.items())]
         recorder.log("plan/summary", rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
         if report is not None:
-            record_execution(recorder, plan.trajectory, report, pin_model=pin_model)
+            parts = getattr(report, "parts", None) or (report,)
+            t0 = float(report.t_s[0]) if len(report.t_s) else None
+            for k, (p, part) in enumerate(zip(stances or (plan,), parts)):
+                record_execution(recorder, p.trajectory, part, pin_model=pin_model, t0_s=t0,
+                                 robot_path="world/robot" if k == 0 else f"world/robot_stance{k + 1}")
             t_s = np.asarray(report.t_s)
             t_end = float(t_s[-1] - t_s[0]) if len(t_s) else 0.0
     record_result(recorder, result, t_end=t_end)

@@ -39,6 +39,7 @@ from robots.panda import (
     FINGER_BODY_NAMES,
     GRIPPER_OPEN,
     HAND_BODY_NAME,
+    MOUNT_BODY_NAME,
     Q_HOME,
     SIM_TIMESTEP,
     PandaIndices,
@@ -58,6 +59,17 @@ FLOOR_LINKS = ("panda_link0", "panda_link1")
 BRAKE_DAMPING = 60.0  # [Nm s/rad] joint damping while braking
 BRAKE_REST_SPEED = 1e-3  # [rad/s] max joint speed that counts as stopped
 BRAKE_MAX_S = 0.5  # [s] braking gives up after this long
+# move_base: the mobile base drives at these speeds (a Franka on a mobile platform: TIAGo-class bases drive
+# at 0.5-1 m/s, turn at ~1 rad/s, lift at ~0.05-0.1 m/s), with a minimum-jerk profile, while the arm holds
+# its joints with the Franka example controllers' joint-impedance gains.
+BASE_SPEED_MPS = 0.3
+BASE_YAW_RATE_RAD_S = 0.5
+BASE_LIFT_SPEED_MPS = 0.1
+BASE_MOVE_MIN_S = 0.5
+BASE_SETTLE_S = 0.3  # [s] held after the base stops
+HOLD_STIFFNESS_NM_RAD = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)
+HOLD_DAMPING_NMS_RAD = (50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0)
+PEDESTAL_PARKED_HALF_M = 0.0005  # a mobile base's column at a floor-level base: a 1 mm plate under it
 
 
 class RobotStateError(InputError):
@@ -69,6 +81,21 @@ class RobotStateError(InputError):
 # (executor.ik PEDESTAL_HALF_WIDTH_M 0.15 m).
 PEDESTAL_HALF_SIDE_M = 0.12
 PEDESTAL_MIN_HEIGHT_M = 0.01  # a base lower than this [m] stands on the floor: no column
+
+
+def _pedestal_size_pos(z: float) -> tuple[list[float], list[float]]:
+    """Half sizes and position (in the base frame) of a mobile base's column for a base z [m] above the floor."""
+    half = max(0.5 * z, PEDESTAL_PARKED_HALF_M) if z >= PEDESTAL_MIN_HEIGHT_M else PEDESTAL_PARKED_HALF_M
+    side = PEDESTAL_HALF_SIDE_M if z >= PEDESTAL_MIN_HEIGHT_M else PEDESTAL_PARKED_HALF_M
+    return [side, side, half], [0.0, 0.0, -half]
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+def _min_jerk(tau: float) -> float:
+    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
 
 
 def _add_pedestal(spec, T_world_base: np.ndarray) -> None:
@@ -95,6 +122,8 @@ class FrankaSimWorld:
         q_start: initial arm configuration [rad], shape (7,); default robots.panda.Q_HOME.
         gripper_width_m: initial finger opening [m], in [0, 0.08].
         timestep_s: physics step = control period [s]; the finger contacts want <= 2.5 ms.
+        mobile_base: mount the Panda (and its lift column) on a mocap body that ``move_base`` drives: a Franka
+            on a mobile platform. False: bolted at T_world_base.
 
     Attributes:
         control_period_s: one send_command advances this much [s].
@@ -104,7 +133,8 @@ class FrankaSimWorld:
     """
 
     def __init__(self, scene: SimScene, T_world_base: np.ndarray, q_start: np.ndarray | None = None,
-                 gripper_width_m: float = GRIPPER_WIDTH_MAX, timestep_s: float = SIM_TIMESTEP):
+                 gripper_width_m: float = GRIPPER_WIDTH_MAX, timestep_s: float = SIM_TIMESTEP,
+                 mobile_base: bool = False):
         q_start = np.array(Q_HOME if q_start is None else q_start, dtype=float)
         if q_start.shape != (len(ARM_JOINT_NAMES),) or not np.all(np.isfinite(q_start)):
             raise InputError(f"q_start must be 7 finite joint positions [rad], got {q_start!r}")
@@ -118,15 +148,29 @@ class FrankaSimWorld:
         self.scene = scene
         self.T_world_base = np.array(T_world_base, dtype=float)
         self.control_period_s = float(timestep_s)
+        self.mobile_base = bool(mobile_base)
+        if self.mobile_base:
+            _check_upright(self.T_world_base)
 
         spec = scene.spec.copy()
-        attach_panda(spec, self.T_world_base, prefix=ROBOT_PREFIX)
-        _add_pedestal(spec, self.T_world_base)
+        attach_panda(spec, self.T_world_base, prefix=ROBOT_PREFIX, mocap=self.mobile_base)
+        mount = ROBOT_PREFIX + MOUNT_BODY_NAME
+        if self.mobile_base:  # the column rides with the base: a geom of the mount, resized as the lift moves
+            size, pos = _pedestal_size_pos(float(self.T_world_base[2, 3]))
+            spec.body(mount).add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos,
+                                      rgba=[0.35, 0.35, 0.38, 1.0])
+        else:
+            _add_pedestal(spec, self.T_world_base)
         spec.option.timestep = self.control_period_s
         _robot_gravity_compensation(spec)
-        for link in FLOOR_LINKS:  # the world body holds the floor, walls and counters
+        for link in FLOOR_LINKS:  # the world body holds the floor, walls and counters; the mount, the column
             spec.add_exclude(bodyname1="world", bodyname2=ROBOT_PREFIX + link)
+            if self.mobile_base and link != BASE_BODY_NAME:  # panda_link0 is welded to the mount
+                spec.add_exclude(bodyname1=mount, bodyname2=ROBOT_PREFIX + link)
         self.model = spec.compile()
+        if self.mobile_base:
+            self._mocap = int(self.model.body_mocapid[self.model.body(mount).id])
+            self._pedestal_geom = int(self.model.geom("robot/pedestal").id)
         self.indices = PandaIndices.from_model(self.model, ROBOT_PREFIX)
         m = self.model
         base = m.body(ROBOT_PREFIX + BASE_BODY_NAME).id
@@ -209,6 +253,49 @@ class FrankaSimWorld:
         d.ctrl[idx.arm_actuators] = 0.0
         self._connected = False
 
+    def move_base(self, T_world_base: np.ndarray) -> RobotState:
+        """Drive the mobile base to T_world_base (4x4, z up; x, y, yaw and the lift's height) while the arm
+        holds its joints, then settle; returns the state at the end. The drive is a straight line in x, y,
+        yaw and height at BASE_SPEED_MPS / BASE_YAW_RATE_RAD_S / BASE_LIFT_SPEED_MPS with a minimum-jerk
+        profile; what it strikes on the way is simulated (the column and the arm push what they touch).
+
+        Raises:
+            RobotStateError: not connected, or the world was made without ``mobile_base``.
+            InputError: T_world_base is not an upright 4x4 pose.
+        """
+        if not self.mobile_base:
+            raise RobotStateError("this FrankaSimWorld is bolted down; make it with mobile_base=True to move its base")
+        if not self._connected:
+            raise RobotStateError("move_base before connect() (or after stop()); call connect() first")
+        T_goal = np.array(T_world_base, dtype=float)
+        _check_upright(T_goal)
+        m, d = self.model, self.data
+        p0, p1 = self.T_world_base[:3, 3].copy(), T_goal[:3, 3].copy()
+        yaw0 = _yaw_of(self.T_world_base)
+        dyaw = (_yaw_of(T_goal) - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
+        duration = max(float(np.linalg.norm(p1[:2] - p0[:2])) / BASE_SPEED_MPS, abs(dyaw) / BASE_YAW_RATE_RAD_S,
+                       abs(float(p1[2] - p0[2])) / BASE_LIFT_SPEED_MPS, BASE_MOVE_MIN_S)
+        n_move = int(math.ceil(duration / self.control_period_s))
+        n_total = n_move + int(round(BASE_SETTLE_S / self.control_period_s))
+        q_hold = self._q.copy()
+        K, D = np.asarray(HOLD_STIFFNESS_NM_RAD), np.asarray(HOLD_DAMPING_NMS_RAD)
+        quat = np.zeros(4)
+        g = self._pedestal_geom
+        for k in range(1, n_total + 1):
+            s = _min_jerk(min(k / n_move, 1.0))
+            p = p0 + s * (p1 - p0)
+            d.mocap_pos[self._mocap] = p
+            mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw0 + s * dyaw)
+            d.mocap_quat[self._mocap] = quat
+            size, pos = _pedestal_size_pos(float(p[2]))
+            m.geom_size[g], m.geom_pos[g] = size, pos
+            m.geom_rbound[g] = float(np.linalg.norm(size))
+            m.geom_aabb[g] = np.r_[np.zeros(3), size]
+            self._ctrl_arm[:] = K * (q_hold - self._q) - D * self._qd
+            mujoco.mj_step(m, d)
+        self.T_world_base = T_goal
+        return self.read_state()
+
     # ------------------------------------------------------------------ privileged (evaluators, tests)
     def joint_position(self, joint_name: str) -> float:
         """Opening of an articulated scene joint, e.g. "microwave_0/door_hinge" [rad] or [m] (ground truth)."""
@@ -246,6 +333,16 @@ class FrankaSimWorld:
             return np.zeros(3)
         mujoco.mj_rnePostConstraint(self.model, d)
         return d.cfrc_ext[self._hand_bodies, 3:].sum(axis=0)
+
+
+def _check_upright(T: np.ndarray) -> None:
+    """A mobile base's pose: a 4x4 rigid transform turned about world z only."""
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise InputError(f"a base pose must be a finite 4x4 homogeneous transform, got {T!r}")
+    R = T[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.allclose(R[:, 2], [0.0, 0.0, 1.0], atol=1e-6)):
+        raise InputError("a mobile base turns about world z only: its pose's z axis must be (0, 0, 1), got "
+                         f"{np.round(R[:, 2], 6).tolist()}")
 
 
 def _as_slice(a: np.ndarray) -> slice | np.ndarray:

@@ -1,0 +1,273 @@
+"""Opening a side-hinged door from two stances of a mobile base: pull part way, let go, drive, take it again.
+
+A fixed base reaches a wide door's whole swing only rarely. A fridge door swung 80-90 deg carries its
+handle from in front of the cabinet round to beside the hinge, about a metre, and the base has to stay
+out of the door's way meanwhile (executor.sweep): in the 100 rollout cases six of the ten fridges had no
+base from which the arm could follow the whole demonstrated pull. People step along as such a door opens.
+
+``plan_open_in_stances`` first plans the usual single stance (``plan_open``). When that finds no base
+(unreachable, IK, timing or collision), it splits the demonstrated pull at an arc-length fraction: the
+first stance pulls the first part, lets go, retreats and folds the arm back to its start pose ("stow");
+the base then drives, with the arm held, to a second stance, which takes the handle where the first left
+it (the demonstrated path's pose there) and pulls the rest. The second stance's planning sees the door
+where the first leaves it (``door_leaf_box``): its arm keeps clear of the open leaf, its base of the rest
+of the swing. The drive between the stances is a straight line in x, y and yaw; it is checked before
+anything moves: the column's footprint and the stowed arm stay clear of the furniture and the open door
+(``drive_clearance``). The second stance may stand where the first did (a regrasp without driving).
+
+Only for side-hinged doors (a vertical axis): a drop-down door's leaf is no upright box and its swing
+leaves no room to step along. Everything comes from the graph (the element's articulation and trajectory,
+the objects' points); nothing from the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from artisg.errors import InputError
+from artisg.memory import SceneGraph
+from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
+from executor.execute import ExecutionReport, execute
+from executor.ik import planning_model
+from executor.obstacles import ObstacleBox, obstacle_boxes
+from executor.path_repair import extend_to_range
+from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
+from executor.planner import APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, _given_element, _pull_tip, plan_open
+from executor.retarget import path_span
+from executor.retrieve import retrieve_element
+from executor.robot_interface import MobileBase, RobotInterface
+from executor.sweep import DOOR_EDGE_MARGIN_M, door_axial_extent
+
+# Where the pull is split, arc-length fractions of the whole, in the order tried: half-way first (each stance
+# then has the least to reach), then nearer either end.
+SPLIT_FRACTIONS = (0.5, 0.6, 0.4, 0.7, 0.3)
+# A side-hinged door's axis is within this of vertical [deg].
+VERTICAL_AXIS_TOL_DEG = 10.0
+# The open leaf as an obstacle: from HANDLE_STANDOFF_M behind the grasp point (a bar handle stands off its
+# door; the hand, which is not checked against the boxes, holds it there) LEAF_THICKNESS_M into the door [m].
+HANDLE_STANDOFF_M = 0.03
+LEAF_THICKNESS_M = 0.05
+DRIVE_STEP_M = 0.02  # the straight drive is checked at this spacing of its base positions [m]
+DRIVE_STEP_RAD = 0.05  # ... and of its yaw [rad]
+FAILURES = (Unreachable, IKFailed, CollisionError, PlanningError)
+
+
+@dataclass(frozen=True)
+class StancePlan:
+    """One or more stances of the base, each an OpenPlan executed in turn.
+
+    Attributes:
+        stances: the plans, in order; each but the last ends with the "stow" stage, and each after the first
+            starts from the configuration the one before ended in.
+        split: the arc-length fraction of the demonstrated pull where the second stance takes over; None for
+            one stance.
+        drive_clearance_m: the smallest clearance of the drive between the stances [m] (inf for one stance).
+    """
+
+    stances: tuple[OpenPlan, ...]
+    split: float | None = None
+    drive_clearance_m: float = math.inf
+
+    @property
+    def first(self) -> OpenPlan:
+        return self.stances[0]
+
+    @property
+    def opening(self) -> float | None:
+        """The opening the stances plan together [rad or m] (None for a generated pull without articulation)."""
+        parts = [p.expected_opening for p in self.stances]
+        return None if any(o is None for o in parts) else float(sum(parts))
+
+    @property
+    def opening_fraction(self) -> float:
+        return float(sum(p.opening_fraction for p in self.stances))
+
+    @property
+    def timings_s(self) -> dict[str, float]:
+        """Planning time per stage [s], summed over the stances (and the failed single-stance attempt)."""
+        out: dict[str, float] = {}
+        for p in self.stances:
+            for k, v in p.timings_s.items():
+                out[k] = out.get(k, 0.0) + v
+        return out
+
+
+def door_leaf_box(graph: SceneGraph, element_id: str, T_world_tip: np.ndarray, axis_point_world: np.ndarray,
+                  axis_direction_world: np.ndarray, name: str = "door_leaf") -> ObstacleBox:
+    """The door leaf as an upright box when the grasp point is at T_world_tip (4x4; its z axis the approach,
+    into the door), turned about a vertical axis (a point on it, its direction) [m, world].
+
+    Radially from the axis out to the grasp point's radius plus DOOR_EDGE_MARGIN_M; across, from
+    HANDLE_STANDOFF_M behind the grasp point LEAF_THICKNESS_M into the door; along the axis, the door's extent
+    (executor.sweep.door_axial_extent from the parent object's points).
+    """
+    el = graph.elements[element_id]
+    parent = graph.objects[el.parent_id]
+    c = np.asarray(axis_point_world, dtype=float).reshape(3)
+    a = np.asarray(axis_direction_world, dtype=float).reshape(3)
+    a = a / np.linalg.norm(a)
+    if abs(a[2]) < math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):
+        raise InputError(f"a door leaf box needs a vertical axis (within {VERTICAL_AXIS_TOL_DEG} deg), got "
+                         f"{np.round(a, 3).tolist()}")
+    T = np.asarray(T_world_tip, dtype=float)
+    g = T[:3, 3]
+    radial = (g - c) - a * ((g - c) @ a)
+    r = float(np.linalg.norm(radial[:2]))
+    if r < 1e-6:
+        raise InputError("the grasp point lies on the door's axis: no leaf to model")
+    u = np.array([radial[0], radial[1], 0.0]) / r
+    n_in = np.array([-u[1], u[0], 0.0])  # horizontal, across the leaf; pointed along the approach
+    if n_in @ T[:3, 2] < 0:
+        n_in = -n_in
+    mine = el.points if len(el.points) else g[None]
+    others = [o.points for o in graph.elements.values() if o.parent_id == el.parent_id and o.id != el.id]
+    lo, hi = door_axial_extent(c, a, mine, parent.points if len(parent.points) else g[None], others)
+    r_out = r + DOOR_EDGE_MARGIN_M
+    Tb = np.eye(4)
+    Tb[:3, 0], Tb[:3, 1], Tb[:3, 2] = u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]
+    Tb[:3, 3] = (c + u * (0.5 * r_out) + n_in * (HANDLE_STANDOFF_M + 0.5 * LEAF_THICKNESS_M)
+                 + a * (0.5 * (lo + hi)))
+    Tb[2, 3] = c[2] + a[2] * 0.5 * (lo + hi)
+    return ObstacleBox(name, Tb, np.array([0.5 * r_out, 0.5 * LEAF_THICKNESS_M, 0.5 * abs(hi - lo)]))
+
+
+def _yaw(T: np.ndarray) -> float:
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+def drive_poses(T_world_from: np.ndarray, T_world_to: np.ndarray) -> np.ndarray:
+    """The base poses (K, 4, 4) along the straight drive in x, y, z and yaw (as FrankaSimWorld.move_base
+    drives it), at DRIVE_STEP_M / DRIVE_STEP_RAD spacing, both ends included."""
+    p0, p1 = T_world_from[:3, 3], T_world_to[:3, 3]
+    y0 = _yaw(T_world_from)
+    dyaw = (_yaw(T_world_to) - y0 + math.pi) % (2.0 * math.pi) - math.pi
+    n = max(2, int(math.ceil(max(np.linalg.norm(p1 - p0) / DRIVE_STEP_M, abs(dyaw) / DRIVE_STEP_RAD))) + 1)
+    out = np.repeat(np.eye(4)[None], n, axis=0)
+    for k, s in enumerate(np.linspace(0.0, 1.0, n)):
+        y = y0 + s * dyaw
+        out[k, :2, :2] = [[math.cos(y), -math.sin(y)], [math.sin(y), math.cos(y)]]
+        out[k, :3, 3] = p0 + s * (p1 - p0)
+    return out
+
+
+def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_to: np.ndarray,
+                    q_stowed: np.ndarray) -> tuple[float, str]:
+    """The smallest clearance [m] along the drive, and what sets it: the column's footprint (a disc of
+    BASE_RADIUS_M) to each box's footprint, less BASE_CLEARANCE_M, and the stowed arm's links to the boxes
+    (planning model), less APPROACH_CLEARANCE_M. Negative: the drive would strike something."""
+    poses = drive_poses(np.asarray(T_world_from, float), np.asarray(T_world_to, float))
+    xy = poses[:, :2, 3]
+    best, what = math.inf, ""
+    for b in boxes:
+        d = float(np.min(b.footprint_distance(xy))) - BASE_RADIUS_M - BASE_CLEARANCE_M
+        if d < best:
+            best, what = d, f"base footprint vs {b.object_id}"
+    pm = planning_model()
+    for T in poses[:: max(1, len(poses) // 20)].tolist() + [poses[-1]]:
+        T = np.asarray(T)
+        T_base_world = np.linalg.inv(T)
+        pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T[2, 3]))
+        d, link, obstacle = pm.clearance(np.asarray(q_stowed, float)[None])
+        if d - APPROACH_CLEARANCE_M < best:
+            best, what = float(d - APPROACH_CLEARANCE_M), f"stowed arm {link} vs {obstacle}"
+    return best, what
+
+
+def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memory", seed: int = 0,
+                         config: PlannerConfig | None = None, element_id: str | None = None,
+                         travel_m: float | None = None, splits: tuple[float, ...] = SPLIT_FRACTIONS,
+                         **kwargs) -> StancePlan:
+    """Plan to open `target` from one stance (executor.planner.plan_open), else from two (module doc).
+
+    Args:
+        graph, target, method, seed, config, element_id, travel_m: as plan_open.
+        splits: arc-length fractions of the pull at which to split, in the order tried.
+        kwargs: passed to plan_open (q_start, encoder, rng).
+
+    Raises:
+        what plan_open raises for the single stance, when no split opens the door either (and at once for
+        retrieval, input and limit errors).
+    """
+    cfg = config or PlannerConfig()
+    try:
+        return StancePlan((plan_open(graph, target, method=method, seed=seed, config=cfg, element_id=element_id,
+                                     travel_m=travel_m, **kwargs),))
+    except FAILURES as exc:
+        single_failure = exc
+    if element_id is None:
+        element_id = retrieve_element(graph, target, method=method, encoder=kwargs.get("encoder")).element_id
+    else:
+        _given_element(graph, target, element_id, method)
+    el = graph.elements[element_id]
+    pull, art, _ = _pull_tip(graph, el, method, cfg, travel_m)
+    if art is None or art.type != "revolute" or abs(art.axis_direction[2]) < math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):
+        raise single_failure
+    if method == "memory":
+        pull, _ = extend_to_range(pull, art, spacing_m=cfg.spacing_m)
+    boxes = obstacle_boxes(graph)
+    kwargs.pop("rng", None)
+    for split in splits:
+        first_part = path_span(pull, 0.0, split)
+        leaf = door_leaf_box(graph, element_id, first_part[-1], art.axis_point, art.axis_direction)
+        try:
+            first = plan_open(graph, target, method=method, seed=seed, config=cfg, element_id=element_id,
+                              travel_m=travel_m, span=(0.0, split), stow_boxes=[leaf], **kwargs)
+            rest = {k: v for k, v in kwargs.items() if k != "q_start"}
+            second = plan_open(graph, target, method=method, seed=seed + 1, config=cfg, element_id=element_id,
+                               travel_m=travel_m, span=(split, 1.0), extra_boxes=[leaf],
+                               q_start=first.trajectory.q[-1], **rest)
+        except FAILURES:
+            continue
+        clearance, _ = drive_clearance(boxes + [leaf], first.T_world_base, second.T_world_base,
+                                       first.trajectory.q[-1])
+        if clearance < 0:
+            continue
+        return StancePlan((first, second), float(split), float(clearance))
+    raise single_failure
+
+
+def execute_stances(plan: StancePlan, robot: RobotInterface, **kwargs) -> ExecutionReport:
+    """Execute each stance's trajectory in turn (executor.execute.execute, `kwargs` passed on), driving the
+    base between them (MobileBase.move_base); stops at the first stance that does not complete. One report,
+    the stances' concatenated (times summed, peaks the largest)."""
+    reports: list[ExecutionReport] = []
+    for k, p in enumerate(plan.stances):
+        if k:
+            if not isinstance(robot, MobileBase):
+                raise InputError(f"a {len(plan.stances)}-stance plan needs a robot with a mobile base (move_base); "
+                                 f"{type(robot).__name__} has none")
+            robot.connect()
+            robot.move_base(p.T_world_base)
+        reports.append(execute(p.trajectory, robot, **kwargs))
+        if not reports[-1].completed:
+            break
+    return concat_reports(reports)
+
+
+def concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
+    """Reports of consecutive executions (the same stage names) as one."""
+    if not reports:
+        raise InputError("no execution reports to join")
+    if len(reports) == 1:
+        return reports[0]
+    last = reports[-1]
+    names = reports[0].stage_names
+    if any(r.stage_names != names for r in reports):
+        raise InputError("execution reports with different stage names cannot be joined")
+    cat = lambda key: np.concatenate([getattr(r, key) for r in reports])
+    summed = lambda key: {s: sum(getattr(r, key).get(s, 0.0) for r in reports) for s in
+                          dict.fromkeys(k for r in reports for k in getattr(r, key))}
+    return replace(
+        last,
+        completed=all(r.completed for r in reports), peak_force_n=max(r.peak_force_n for r in reports),
+        peak_tau_ext_nm=np.max([r.peak_tau_ext_nm for r in reports], axis=0),
+        max_tracking_error_rad=max(r.max_tracking_error_rad for r in reports),
+        n_samples=sum(r.n_samples for r in reports), stage_sim_s=summed("stage_sim_s"),
+        stage_wall_s=summed("stage_wall_s"), sim_time_s=sum(r.sim_time_s for r in reports),
+        wall_time_s=sum(r.wall_time_s for r in reports), t_s=cat("t_s"), q=cat("q"), qd=cat("qd"),
+        q_ref=cat("q_ref"), tau_cmd_nm=cat("tau_cmd_nm"), tau_ext_nm=cat("tau_ext_nm"), force_n=cat("force_n"),
+        gripper_width_m=cat("gripper_width_m"), stage=cat("stage"), saturated=sum(r.saturated for r in reports),
+        joint_opening=None, parts=tuple(reports))
