@@ -12,6 +12,14 @@ GLITCH_WINDOW_M of path; where it differs by more than GLITCH_DEV_M the deviatio
 median. A steady offset (an axis estimated a little off, which the demonstrated path itself does not
 share) is kept: only the bumps go. Orientations are left as demonstrated.
 
+A wider bump slips past the running median: a fridge door's demonstration dipped 2.7 cm inside the
+door's circle over 30 cm of path (45-60 deg of 83), the hand pulled the handle inwards and the reflex
+tripped at 61 % (30.8 N). ``repair_bumps`` compares the deviations instead with what an error of the axis
+can explain, to first order: a shift of a revolute axis changes the radius and height as a + b cos(angle)
++ c sin(angle), of a prismatic axis the offset as a + b s along it. That model is fitted robustly (Huber
+weights) and a deviation more than BUMP_DEV_M from it, which no rigid motion about or along any nearby
+axis makes, is replaced by the fit.
+
 A demonstration's tail can be lost too: the poses under a drop-down oven door, tracked poorly, fall below
 the retargeting's quality floor, and the kept path ends at 43 deg of a 60 deg opening (74 %, below the
 task's 80 %). The articulation was estimated from the whole track; ``extend_to_range`` carries the last
@@ -28,6 +36,11 @@ from artisg.memory import Articulation
 
 GLITCH_DEV_M = 0.01  # a deviation this far from its neighbours' median is a glitch [m]
 GLITCH_WINDOW_M = 0.15  # path length over which the running median is taken [m]
+BUMP_DEV_M = 0.01  # a deviation this far from what an axis error explains is a bump (repair_bumps) [m]
+BUMP_MIN_POSES = 8  # fewer poses than this: the axis-error model has too few to be fitted against
+BUMP_HUBER_M = 0.003  # Huber threshold of the robust fit [m]: about the tracked path's noise
+BUMP_EDGE_M = 0.003  # a bump's replaced stretch ends where it is back within this of the fit [m]
+BUMP_FIT_ITERATIONS = 10
 # A path short of the articulation's range by more than this is extended (revolute [rad], prismatic [m]) ...
 MIN_MISSING_RAD = np.radians(2.0)
 MIN_MISSING_M = 0.01
@@ -68,6 +81,45 @@ def repair_glitches(T_world_tip: np.ndarray, art: Articulation | None, *, spacin
     bad = np.linalg.norm(dev - trend, axis=1) > dev_m
     bad[0] = False  # the grasp is where the hand closed: never moved
     T[bad, :3, 3] = p[bad] - dev[bad] + trend[bad]
+    return T, int(bad.sum())
+
+
+def repair_bumps(T_world_tip: np.ndarray, art: Articulation | None, *,
+                 dev_m: float = BUMP_DEV_M) -> tuple[np.ndarray, int]:
+    """The pull (M, 4, 4) with positions whose deviation from the articulation's model (model_positions) is
+    more than ``dev_m`` from what an axis error explains (module doc) moved onto that explanation; returns
+    (poses, number of poses moved). Orientations and the first pose (the grasp) are left alone; without an
+    articulation or with fewer than BUMP_MIN_POSES poses the poses come back unchanged."""
+    T = np.array(T_world_tip, dtype=float)
+    if art is None or len(T) < BUMP_MIN_POSES:
+        return T, 0
+    p = T[:, :3, 3]
+    dev = p - model_positions(p, art)  # (M, 3): radial and axial (revolute), across the line (prismatic)
+    if art.type == "revolute":
+        theta = opening_along(T, art)
+        B = np.column_stack([np.ones(len(T)), np.cos(theta), np.sin(theta)])
+    else:
+        a = np.asarray(art.axis_direction, dtype=float)
+        s = (p - p[0]) @ (a / np.linalg.norm(a))
+        B = np.column_stack([np.ones(len(T)), s])
+    w = np.ones(len(T))
+    for _ in range(BUMP_FIT_ITERATIONS):
+        coef, *_ = np.linalg.lstsq(B * w[:, None], dev * w[:, None], rcond=None)
+        r = np.linalg.norm(dev - B @ coef, axis=1)
+        w = np.sqrt(np.minimum(1.0, BUMP_HUBER_M / np.maximum(r, 1e-12)))  # sqrt: weights on the rows
+    fit = B @ coef
+    resid = np.linalg.norm(dev - fit, axis=1)
+    bad = resid > dev_m
+    # A bump is replaced out to where it meets the fit (within BUMP_EDGE_M), not only where it is beyond
+    # dev_m: otherwise the path would step by dev_m at the bump's edges.
+    for k in np.flatnonzero(bad):
+        for step in (-1, 1):
+            j = k + step
+            while 0 <= j < len(T) and not bad[j] and resid[j] > BUMP_EDGE_M:
+                bad[j] = True
+                j += step
+    bad[0] = False  # the grasp is where the hand closed: never moved
+    T[bad, :3, 3] = p[bad] - dev[bad] + fit[bad]
     return T, int(bad.sum())
 
 

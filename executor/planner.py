@@ -29,7 +29,7 @@ from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFo
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
-from executor.path_repair import extend_to_range, repair_glitches
+from executor.path_repair import extend_to_range, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
@@ -62,6 +62,11 @@ CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for c
 # line by more than this; then toppra times them along the IK'd line [m]. The pre-grasp slides the open
 # fingers (8 cm) around the handle: tighter.
 PREGRASP_LINE_TOL_M = 0.003
+# Consecutive IK configurations whose joint-space midpoint puts the TCP further than this from the midpoint of
+# their two poses [m]: the IK jumped between branches (a knob cabinet's pre-grasp: q3 +0.79 rad and q5 -0.91 rad
+# over its last 2 cm step; the timed move swung the fingers 3.5 cm sideways into the knob, 37 N). Over the
+# 100 rollout cases' plans the largest other gap is 8.3 mm; that base is refused and the next one tried.
+IK_INTERP_TOL_M = 0.015
 RETREAT_LINE_TOL_M = 0.01
 # Generated (static) revolute paths open at most this far [rad]: a fixed-base arm follows a 90 deg door arc
 # from few placements, and the success criterion asks for 80 % of the demonstrated opening, not more.
@@ -229,6 +234,7 @@ def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfi
         art = el.articulation
         pull, _ = repair_glitches(demonstrated_pull(el.trajectory, spacing_m=cfg.spacing_m), art,
                                   spacing_m=cfg.spacing_m)
+        pull, _ = repair_bumps(pull, art)
         return pull, art, (None if art is None else art.range)
     point, approach, up = grasp_frame(graph, el)
     if method == "static":
@@ -339,6 +345,20 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     if clearance2 < APPROACH_CLEARANCE_M:
         raise CollisionError("approach", clearance2, (link2, obstacle2))
     return seg, clearance2
+
+
+def interpolation_gap(pin_model: PandaPinocchio, q: np.ndarray, T_base_tcp: np.ndarray) -> tuple[float, int]:
+    """The largest distance [m] between the TCP at the joint-space midpoint of consecutive configurations q
+    (M, 7) [rad] and the midpoint of their TCP poses T_base_tcp (M, 4, 4), and the index k of the pair (k, k+1)."""
+    q = np.asarray(q, dtype=float)
+    p = np.asarray(T_base_tcp, dtype=float)[:, :3, 3]
+    if len(q) < 2:
+        return 0.0, 0
+    mid = 0.5 * (q[1:] + q[:-1])
+    gaps = np.array([np.linalg.norm(pin_model.tcp_pose(m)[:3, 3] - 0.5 * (a + b))
+                     for m, a, b in zip(mid, p[:-1], p[1:])])
+    k = int(np.argmax(gaps))
+    return float(gaps[k]), k
 
 
 def _time_pull(q_pull: np.ndarray, tip: TipPath, pin_model: PandaPinocchio,
@@ -547,6 +567,10 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                 q_ref = posture_reference(placement, len(T_base_tcp))
                 try:
                     track = _solve_ik(ik, q_ref, placement.q_seed, T_base_tcp, segments, rng, cfg)
+                    gap, k_gap = interpolation_gap(pin_model, track.q, T_base_tcp)
+                    if gap > IK_INTERP_TOL_M:  # a branch jump between two poses: this base's failure
+                        stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
+                        raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()

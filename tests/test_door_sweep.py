@@ -12,7 +12,7 @@ from test_executor_plan_scenes import kitchen  # noqa: E402
 
 import executor.planner as planner  # noqa: E402
 from artisg.memory import Articulation  # noqa: E402
-from executor.path_repair import GLITCH_DEV_M, repair_glitches  # noqa: E402
+from executor.path_repair import BUMP_DEV_M, GLITCH_DEV_M, repair_bumps, repair_glitches  # noqa: E402
 from executor.placement import COLUMN_RADIUS_M, swept_base  # noqa: E402
 from executor.sweep import DOOR_EDGE_MARGIN_M, DoorSweep, door_axial_extent, door_sweep_points  # noqa: E402
 
@@ -139,6 +139,39 @@ def test_a_prismatic_pull_glitch_is_repaired():
     art = Articulation("prismatic", true[0], [-1.0, 0.0, 0.0], range=float(s[-1]))
     T, n_fixed = repair_glitches(poses(demo), art, spacing_m=SPACING_M)
     assert n_fixed == 2 and np.abs(T[:, :3, 3] - true).max() < GLITCH_DEV_M
+
+
+DIP_M = 0.027  # fridge 73's demonstration: 2.7 cm inside the door's circle around 50 deg of 83
+DIP_WIDTH_RAD = np.radians(8.0)  # the dip's Gaussian sigma (about 30 cm of path at full depth and shoulders)
+AXIS_SHIFT_M = np.array([0.012, -0.008, 0.0])  # an estimated axis this far off the true one
+DIP_REPAIR_LEFT = 0.45  # at most this share of the dip is left after repair_bumps
+
+
+def _fridge_pull(rng, dip_m: float) -> tuple[np.ndarray, np.ndarray]:
+    angles = np.arange(0.0, np.radians(83.0), SPACING_M / RADIUS_M)
+    true = arc(RADIUS_M, angles, 1.0)
+    radial = true / np.linalg.norm(true[:, :2], axis=1)[:, None] * [1, 1, 0]
+    dip = dip_m * np.exp(-0.5 * ((angles - np.radians(50.0)) / DIP_WIDTH_RAD) ** 2)
+    return true, true - radial * dip[:, None] + rng.normal(0.0, 0.001, true.shape)
+
+
+def test_a_wide_dip_off_the_door_circle_is_repaired_and_an_axis_error_kept():
+    rng = np.random.default_rng(2)
+    true, demo = _fridge_pull(rng, DIP_M)
+    art = Articulation("revolute", HINGE + AXIS_SHIFT_M, Z, range=float(np.radians(83.0)))
+    glitched, n_glitch = repair_glitches(poses(demo), art, spacing_m=SPACING_M)
+    assert n_glitch == 0  # too wide for the running median: this is what repair_bumps is for
+    T, n_fixed = repair_bumps(glitched, art)
+    assert n_fixed > 0
+    assert np.linalg.norm(T[:, :3, 3] - demo, axis=1).max() > DIP_M - BUMP_DEV_M
+    # Nearer the door's circle: a low-order axis-error model absorbs part of so wide a dip (seeds 0-4: the
+    # largest error left is 30-38 % of the dip).
+    assert np.linalg.norm(T[:, :3, 3] - true, axis=1).max() < DIP_REPAIR_LEFT * DIP_M
+    assert np.array_equal(T[0], glitched[0])  # the grasp stays
+    # Without the dip, the same axis error makes deviations of 1-2 cm from the model circle: none is moved.
+    _, clean = _fridge_pull(np.random.default_rng(2), 0.0)
+    T_clean, n_clean = repair_bumps(poses(clean), art)
+    assert n_clean == 0 and np.array_equal(T_clean[:, :3, 3], clean)
 
 
 def test_a_lost_tail_is_completed_along_the_articulation():

@@ -278,3 +278,20 @@ def test_validation_catches_a_torque_beyond_the_limit(memory_plan):
     with pytest.raises(LimitViolation) as e:
         validate_trajectory(traj, pinocchio_model(), limits=weak)
     assert e.value.quantity == "torque"
+
+
+def test_a_jump_between_ik_branches_is_told_from_a_followed_path():
+    """The IK's configurations must follow the path between its poses too: a swing of two joints sampled only at
+    its ends puts the TCP at the joint-space midpoint 8 cm off the poses' midpoint (a knob cabinet's pre-grasp
+    jumped so, 0.8-0.9 rad in q3 and q5 over its last 2 cm step, and the timed move struck the knob)."""
+    from executor.planner import IK_INTERP_TOL_M, interpolation_gap
+
+    pin = pinocchio_model()
+    swing = np.array([0.0, 0.0, 0.8, 0.0, -0.9, 0.0, 0.0])
+    q = np.array(Q_HOME) + np.linspace(0.0, 1.0, 41)[:, None] * swing
+    T = np.stack([pin.tcp_pose(x) for x in q])
+    gap, _ = interpolation_gap(pin, q, T)
+    assert gap < 0.1 * IK_INTERP_TOL_M  # finely sampled: the midpoints lie on the path
+    ends = [0, 40]
+    gap, k = interpolation_gap(pin, q[ends], T[ends])
+    assert gap > IK_INTERP_TOL_M and k == 0
