@@ -132,27 +132,50 @@ class JointImpedanceController:
         self._data = self._model.createData()
         self._rnea = pin.rnea
         self.tau_max = np.asarray(tau_max, dtype=float)
-        self._tau_min = -self.tau_max
-        self._tau_prev = np.zeros(N_ARM_JOINTS)
+        self._tau_max_list = np.broadcast_to(self.tau_max, (N_ARM_JOINTS,)).tolist()
+        self._tau_prev = [0.0] * N_ARM_JOINTS  # last torque [Nm], as floats
         self._dtau_max = np.inf
 
     def reset(self, control_period_s: float, tau_prev: np.ndarray | None = None) -> None:
         """Start a new motion: the rate limit starts from `tau_prev` [Nm] (default zero)."""
-        self._tau_prev = np.zeros(N_ARM_JOINTS) if tau_prev is None else np.array(tau_prev, dtype=float)
-        self._dtau_max = self.gains.tau_rate_max * control_period_s
+        prev = np.zeros(N_ARM_JOINTS) if tau_prev is None else np.array(tau_prev, dtype=float)
+        self._tau_prev = prev.tolist()
+        self._dtau_max = float(self.gains.tau_rate_max * control_period_s)
 
     def torque(self, q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray,
                wn: float) -> np.ndarray:
         """Joint torque without gravity [Nm], shape (7,), for the measured q, qd [rad, rad/s] and the
-        reference q_ref, qd_ref, qdd_ref at natural frequency `wn` [rad/s]; rate limited and clipped."""
-        # written for speed: this runs at 1 kHz in Python
-        a = qdd_ref + (wn * wn) * (q_ref - q) + (2.0 * self.gains.damping_ratio * wn) * (qd_ref - qd)
-        tau = self._rnea(self._model, self._data, q, qd, a) + ARM_DAMPING * qd
-        # rate limit, then torque limit; ufuncs with out= (np.clip costs several us per call)
-        prev = self._tau_prev
-        np.minimum(tau, prev + self._dtau_max, out=tau)
-        np.maximum(tau, prev - self._dtau_max, out=tau)
-        np.minimum(tau, self.tau_max, out=tau)
-        np.maximum(tau, self._tau_min, out=tau)
+        reference q_ref, qd_ref, qdd_ref at natural frequency `wn` [rad/s]; rate limited and clipped.
+        Returns a new array each call."""
+        # Written for speed: this runs at 1 kHz in Python. On 7 elements a numpy ufunc costs ~0.4 us of
+        # dispatch for a few ns of arithmetic, so the element-wise part of the law is done on Python
+        # floats, with the same IEEE double operations in the same order as the array expressions
+        #   a   = qdd_ref + (wn * wn) * (q_ref - q) + (2 zeta wn) * (qd_ref - qd)
+        #   tau = rnea(q, qd, a) + damping * qd, then np.minimum/np.maximum with prev +- dtau, then +-tau_max
+        # so the torque is bit-identical to them; only the RNEA goes through Pinocchio.
+        try:
+            ql, qdl, qrl, qdrl, qddl = q.tolist(), qd.tolist(), q_ref.tolist(), qd_ref.tolist(), qdd_ref.tolist()
+        except AttributeError:  # sequences rather than arrays
+            q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+            ql, qdl = q.tolist(), qd.tolist()
+            qrl, qdrl, qddl = (np.asarray(v, dtype=float).tolist() for v in (q_ref, qd_ref, qdd_ref))
+        wn = float(wn)
+        kp, kd = wn * wn, 2.0 * self.gains.damping_ratio * wn
+        a = np.array([c + kp * (r - x) + kd * (rd - xd) for c, r, x, rd, xd in zip(qddl, qrl, ql, qdrl, qdl)])
+        rnea = self._rnea(self._model, self._data, q, qd, a).tolist()
+        dtau, damping = self._dtau_max, ARM_DAMPING
+        tau = []
+        for t, v, p, hi in zip(rnea, qdl, self._tau_prev, self._tau_max_list):
+            t = t + damping * v
+            up, down = p + dtau, p - dtau
+            if t > up:  # np.minimum / np.maximum, element-wise (NaN passes through as there)
+                t = up
+            if t < down:
+                t = down
+            if t > hi:
+                t = hi
+            if t < -hi:
+                t = -hi
+            tau.append(t)
         self._tau_prev = tau
-        return tau
+        return np.array(tau)

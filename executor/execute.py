@@ -208,7 +208,8 @@ def execute(trajectory: JointTrajectory, robot: RobotInterface, *, reflex: Refle
             from artisg.progress import progress as progress_bar
 
             steps = progress_bar(steps, total=n_total, label="execute")
-        # references extended by the settle hold, so the loop has no branches
+        # references extended by the settle hold, so the loop has no branches; iterated row by row and
+        # scalars as Python floats (zip over them is cheaper than indexing numpy arrays)
         q_ref_all = np.vstack([trajectory.q, np.repeat(trajectory.q[-1:], n_settle, axis=0)])
         qd_ref_all = np.vstack([trajectory.qd, np.zeros((n_settle, N_ARM_JOINTS))])
         qdd_ref_all = np.vstack([trajectory.qdd, np.zeros((n_settle, N_ARM_JOINTS))])
@@ -217,24 +218,29 @@ def execute(trajectory: JointTrajectory, robot: RobotInterface, *, reflex: Refle
         err_sq_all = (err_bound**2).tolist()
         force_sq_max = reflex.hand_force_n**2
         tau_sq_min = float(tau_limit.min()) ** 2  # below this no joint can be over its threshold
-        tic = time.perf_counter()
+        torque, send_command, clock, isfinite = ctrl.torque, robot.send_command, time.perf_counter, math.isfinite
+        tocs = []  # wall clock at the end of each period that sent a command
+        tic0 = clock()
         # Written for speed (Python at 1 kHz): each check first tests a cheap sufficient bound.
-        for k in steps:
-            q_ref = q_ref_all[k]
-            tau = ctrl.torque(state.q, state.qd, q_ref, qd_ref_all[k], qdd_ref_all[k], wn_all[k])
-            if not math.isfinite(tau.dot(tau)):
+        for k, q_ref, qd_ref, qdd_ref, wn_k, width_k, err_sq in zip(steps, q_ref_all, qd_ref_all, qdd_ref_all,
+                                                                    wn_all, width_all, err_sq_all):
+            tau = torque(state.q, state.qd, q_ref, qd_ref, qdd_ref, wn_k)
+            if not isfinite(tau.dot(tau)):
                 reason, detail = "non_finite", f"controller torque is not finite at sample {k}"
                 break
-            state = robot.send_command(JointCommand(tau, width_all[k]))
-            toc = time.perf_counter()
-            wall[k], tic = toc - tic, toc
-            k_done = k + 1
-            q, tau_ext, f = state.q, state.tau_ext_nm, state.f_ext_n
-            t_s[k], q_log[k], qd_log[k], tau_log[k], tau_ext_log[k] = state.t_s, q, state.qd, tau, tau_ext
+            state = send_command(JointCommand(tau, width_k))
+            tocs.append(clock())
+            q, qd, tau_ext, f = state.q, state.qd, state.tau_ext_nm, state.f_ext_n
+            t_s[k] = state.t_s
+            q_log[k] = q
+            qd_log[k] = qd
+            tau_log[k] = tau
+            tau_ext_log[k] = tau_ext
+            w_log[k] = state.gripper_width_m
             f_sq, tau_sq = float(f.dot(f)), float(tau_ext.dot(tau_ext))
-            f_log[k], w_log[k] = f_sq, state.gripper_width_m
+            f_log[k] = f_sq
             # a dot product per array: NaN or inf anywhere makes the sum non-finite
-            if not math.isfinite(f_sq + tau_sq + float(q.dot(state.qd))):
+            if not isfinite(f_sq + tau_sq + float(q.dot(qd))):
                 reason, detail = "non_finite", f"robot state holds NaN or inf at sample {k}"
                 break
             if f_sq > force_sq_max:
@@ -251,13 +257,15 @@ def execute(trajectory: JointTrajectory, robot: RobotInterface, *, reflex: Refle
                               f"t = {state.t_s - t0_sim:.3f} s ({stage_names[stage[k]]})")
                     break
             e = q_ref - q
-            if e.dot(e) > err_sq_all[k]:  # |e|_2 >= |e|_inf: only then look per joint
+            if e.dot(e) > err_sq:  # |e|_2 >= |e|_inf: only then look per joint
                 err = float(np.abs(e).max())
                 if err > err_bound[k]:
                     reason = "tracking_error"
                     detail = (f"tracking error {err:.4f} rad > {err_bound[k]:.4f} rad at "
                               f"t = {state.t_s - t0_sim:.3f} s ({stage_names[stage[k]]})")
                     break
+        k_done = len(tocs)
+        wall[:k_done] = np.diff(np.r_[tic0, tocs])
     robot.stop()
     wall_total = time.perf_counter() - wall0
 

@@ -201,6 +201,10 @@ class FrankaSimWorld:
         self._qpos_all = d.qpos
         self._fingers = tuple(int(a) for a in self.indices.finger_qpos)
         self._gripper_act = int(self.indices.gripper_actuator)
+        self._tau_shape = (len(ARM_JOINT_NAMES),)
+        # force rows of cfrc_ext for the hand bodies: a view into MjData when they are contiguous
+        self._cfrc_hand = d.cfrc_ext[self._hand_bodies, 3:] if isinstance(self._hand_bodies, slice) else None
+        self._add_reduce = np.add.reduce  # what ndarray.sum calls, without the wrapper
         self._connected = False
 
     # ------------------------------------------------------------------ RobotInterface
@@ -210,32 +214,31 @@ class FrankaSimWorld:
         return self.read_state()
 
     def read_state(self) -> RobotState:
+        # written for speed (called once per 1 kHz period): views made once in __init__, positional fields
         qpos = self._qpos_all
         f1, f2 = self._fingers
-        return RobotState(
-            t_s=float(self.data.time),
-            q=self._q.copy(),
-            qd=self._qd.copy(),
-            tau_ext_nm=self._tau_ext.copy(),
-            f_ext_n=self._hand_force_world(),
-            gripper_width_m=float(qpos[f1] + qpos[f2]),
-        )
+        return RobotState(self.data.time, self._q.copy(), self._qd.copy(), self._tau_ext.copy(),
+                          self._hand_force_world(), qpos.item(f1) + qpos.item(f2))
 
     def send_command(self, command: JointCommand) -> RobotState:
         """Apply `command` (torque without gravity [Nm], gripper width [m]) for one control period."""
         if not self._connected:
             raise RobotStateError("send_command before connect() (or after stop()); call connect() first")
-        tau = np.asarray(command.tau_nm, dtype=float)
-        if tau.shape != (len(ARM_JOINT_NAMES),) or not math.isfinite(tau.dot(tau)):
+        tau = command.tau_nm
+        if type(tau) is not np.ndarray or tau.dtype != np.float64:
+            tau = np.asarray(tau, dtype=float)
+        if tau.shape != self._tau_shape or not math.isfinite(tau.dot(tau)):
             raise InputError(f"command torque must be 7 finite values [Nm], got {tau!r}")
         width = float(command.gripper_width_m)
         if not math.isfinite(width):
             raise InputError(f"command gripper width must be finite [m], got {width!r}")
         self._ctrl_arm[:] = tau  # clipped at ctrlrange = Franka tau_max; gravity added by gravcomp
         target = min(max(width, 0.0), GRIPPER_WIDTH_MAX)
-        step = self._gripper_step_m
-        self._gripper_ref_m += min(max(target - self._gripper_ref_m, -step), step)
-        self._ctrl[self._gripper_act] = self._gripper_ref_m / 2.0  # the tendon is half the gap
+        ref = self._gripper_ref_m
+        if target != ref:  # approach the target at the gripper's speed
+            step = self._gripper_step_m
+            ref = self._gripper_ref_m = ref + min(max(target - ref, -step), step)
+        self._ctrl[self._gripper_act] = ref / 2.0  # the tendon is half the gap
         mujoco.mj_step(self.model, self.data)
         return self.read_state()
 
@@ -327,11 +330,14 @@ class FrankaSimWorld:
 
         From MuJoCo's per-body external forces (cfrc_ext, contacts included) after the step;
         contacts inside the robot are excluded by the SRDF pairs, so this is the force of the scene.
+        Without contacts it is zero and mj_rnePostConstraint is skipped.
         """
         d = self.data
         if d.ncon == 0:
             return np.zeros(3)
         mujoco.mj_rnePostConstraint(self.model, d)
+        if self._cfrc_hand is not None:  # the hand's rows of cfrc_ext, a view made once
+            return self._add_reduce(self._cfrc_hand, axis=0)
         return d.cfrc_ext[self._hand_bodies, 3:].sum(axis=0)
 
 
