@@ -253,6 +253,28 @@ def _pull_tip(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfi
     return pull_path(point, approach, distance, up_hint=up, spacing_m=cfg.spacing_m), None, distance
 
 
+def full_pull(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfig, travel_m: float | None = None):
+    """The pull a plan follows before any shortening: (tip poses (M, 4, 4), articulation, expected opening, the
+    pull as demonstrated and repaired, the opening the completion of a lost tail added [rad or m]).
+
+    A memory pull is the demonstration, repaired (path_repair) and completed along its articulation to its range
+    (extend_to_range); a generated one is as _pull_tip makes it (nothing added)."""
+    pull, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
+    kept, added = pull, 0.0
+    if method == "memory":
+        pull, added = extend_to_range(pull, art, spacing_m=cfg.spacing_m)
+    return pull, art, opening, kept, added
+
+
+def resolve_element(graph: SceneGraph, target: str, *, method: str, encoder: TextEncoder | None = None,
+                    element_id: str | None = None) -> Retrieval:
+    """The element a plan is for: retrieved from the target text, or ``element_id`` (which must carry what
+    the method needs: TargetNotFound otherwise)."""
+    if element_id is None:
+        return retrieve_element(graph, target, method=method, encoder=encoder)
+    return _given_element(graph, target, element_id, method)
+
+
 def door_sweep(graph: SceneGraph, el: ElementNode, art, grasp_path_world: np.ndarray) -> DoorSweep | None:
     """The space a revolute articulation's door sweeps along the planned pull (executor.sweep); None for a
     prismatic joint, no articulation, or a parent object without points."""
@@ -495,25 +517,19 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         timings[name] = timings.get(name, 0.0) + t - t0
         t0 = t
 
-    if element_id is None:
-        retrieval = retrieve_element(graph, target, method=method, encoder=encoder)
-    else:
-        retrieval = _given_element(graph, target, element_id, method)
+    retrieval = resolve_element(graph, target, method=method, encoder=encoder, element_id=element_id)
     el = graph.elements[retrieval.element_id]
     lap("retrieve")
 
-    pull_full, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
+    # A demonstration whose tail was lost is carried on along its articulation to the range (path_repair); if
+    # the completed path is out of reach, the demonstrated one as kept is tried last.
+    pull_full, art, opening, pull_kept, added = full_pull(graph, el, method, cfg, travel_m)
     # Pinch a handle, or hook closed fingers into a recessed pull (a flush element on a sliding part).
     grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
     boxes = obstacle_boxes(graph) + list(extra_boxes)
     pm = planning_model()
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
-    # A demonstration whose tail was lost is carried on along its articulation to the range (path_repair); if
-    # the completed path is out of reach, the demonstrated one as kept is tried last.
-    pull_kept, added = pull_full, 0.0
-    if method == "memory":
-        pull_full, added = extend_to_range(pull_full, art, spacing_m=cfg.spacing_m)
     paths = [(pull_full, f, f) for f in cfg.opening_fractions]
     if added:
         paths.append((pull_kept, 1.0, 1.0 - added / art.range))

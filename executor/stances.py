@@ -33,11 +33,9 @@ from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
 from executor.execute import ExecutionReport, execute
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, obstacle_boxes
-from executor.path_repair import extend_to_range
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
-from executor.planner import APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, _given_element, _pull_tip, plan_open
+from executor.planner import APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, full_pull, plan_open, resolve_element
 from executor.retarget import path_span
-from executor.retrieve import retrieve_element
 from executor.robot_interface import MobileBase, RobotInterface
 from executor.sweep import DOOR_EDGE_MARGIN_M, door_axial_extent
 
@@ -197,16 +195,11 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
                                      travel_m=travel_m, **kwargs),))
     except FAILURES as exc:
         single_failure = exc
-    if element_id is None:
-        element_id = retrieve_element(graph, target, method=method, encoder=kwargs.get("encoder")).element_id
-    else:
-        _given_element(graph, target, element_id, method)
-    el = graph.elements[element_id]
-    pull, art, _ = _pull_tip(graph, el, method, cfg, travel_m)
+    element_id = resolve_element(graph, target, method=method, encoder=kwargs.get("encoder"),
+                                 element_id=element_id).element_id
+    pull, art, *_ = full_pull(graph, graph.elements[element_id], method, cfg, travel_m)
     if art is None or art.type != "revolute" or abs(art.axis_direction[2]) < math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):
         raise single_failure
-    if method == "memory":
-        pull, _ = extend_to_range(pull, art, spacing_m=cfg.spacing_m)
     boxes = obstacle_boxes(graph)
     kwargs.pop("rng", None)
     for split in splits:
