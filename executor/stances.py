@@ -128,7 +128,6 @@ def door_leaf_box(graph: SceneGraph, element_id: str, T_world_tip: np.ndarray, a
     Tb[:3, 0], Tb[:3, 1], Tb[:3, 2] = u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]
     Tb[:3, 3] = (c + u * (0.5 * r_out) + n_in * (HANDLE_STANDOFF_M + 0.5 * LEAF_THICKNESS_M)
                  + a * (0.5 * (lo + hi)))
-    Tb[2, 3] = c[2] + a[2] * 0.5 * (lo + hi)
     return ObstacleBox(name, Tb, np.array([0.5 * r_out, 0.5 * LEAF_THICKNESS_M, 0.5 * abs(hi - lo)]))
 
 

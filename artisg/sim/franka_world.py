@@ -81,6 +81,7 @@ class RobotStateError(InputError):
 # (executor.ik PEDESTAL_HALF_WIDTH_M 0.15 m).
 PEDESTAL_HALF_SIDE_M = 0.12
 PEDESTAL_MIN_HEIGHT_M = 0.01  # a base lower than this [m] stands on the floor: no column
+PEDESTAL_RGBA = [0.35, 0.35, 0.38, 1.0]
 
 
 def _pedestal_size_pos(z: float) -> tuple[list[float], list[float]]:
@@ -98,19 +99,22 @@ def _min_jerk(tau: float) -> float:
     return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
 
 
-def _add_pedestal(spec, T_world_base: np.ndarray) -> None:
+def _add_pedestal(spec, T_world_base: np.ndarray, mount=None) -> None:
     """A column from the floor up to a raised base (a mobile base's lift, up to 1.25 m: executor.placement
-    HIGH_LIFT_HEIGHTS_M). A world geom: it collides with the arm folded down onto it (links 2-7, which the
-    planner keeps off it, the hand and fingers), not with panda_link0/link1 standing on it (FLOOR_LINKS are
-    excluded from the world body); like the furniture it makes no contact with the static scene, whose
-    footprint the placement keeps it off."""
+    HIGH_LIFT_HEIGHTS_M). It collides with the arm folded down onto it (links 2-7, which the planner keeps off
+    it, the hand and fingers), not with panda_link0/link1 standing on it (FLOOR_LINKS are excluded); like the
+    furniture it makes no contact with the static scene, whose footprint the placement keeps it off.
+
+    Bolted (``mount`` None): a world geom, none for a base on the floor. On a mobile base: a geom of its
+    ``mount`` body that rides and turns with it (a 1 mm plate at floor level), resized by move_base."""
     z = float(T_world_base[2, 3])
-    if z < PEDESTAL_MIN_HEIGHT_M:
-        return
-    spec.worldbody.add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX,
-                            size=[PEDESTAL_HALF_SIDE_M, PEDESTAL_HALF_SIDE_M, z / 2],
-                            pos=[float(T_world_base[0, 3]), float(T_world_base[1, 3]), z / 2],
-                            rgba=[0.35, 0.35, 0.38, 1.0])
+    size, pos = _pedestal_size_pos(z)
+    if mount is not None:
+        mount.add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, rgba=PEDESTAL_RGBA)
+    elif z >= PEDESTAL_MIN_HEIGHT_M:
+        spec.worldbody.add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=size,
+                                pos=[float(T_world_base[0, 3]), float(T_world_base[1, 3]), z + pos[2]],
+                                rgba=PEDESTAL_RGBA)
 
 
 class FrankaSimWorld:
@@ -155,12 +159,7 @@ class FrankaSimWorld:
         spec = scene.spec.copy()
         attach_panda(spec, self.T_world_base, prefix=ROBOT_PREFIX, mocap=self.mobile_base)
         mount = ROBOT_PREFIX + MOUNT_BODY_NAME
-        if self.mobile_base:  # the column rides with the base: a geom of the mount, resized as the lift moves
-            size, pos = _pedestal_size_pos(float(self.T_world_base[2, 3]))
-            spec.body(mount).add_geom(name="robot/pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos,
-                                      rgba=[0.35, 0.35, 0.38, 1.0])
-        else:
-            _add_pedestal(spec, self.T_world_base)
+        _add_pedestal(spec, self.T_world_base, spec.body(mount) if self.mobile_base else None)
         spec.option.timestep = self.control_period_s
         _robot_gravity_compensation(spec)
         for link in FLOOR_LINKS:  # the world body holds the floor, walls and counters; the mount, the column
