@@ -74,7 +74,13 @@ class RobotInterface(Protocol):
 
 @runtime_checkable
 class MobileBase(Protocol):
-    """A robot whose base can drive: a Franka on a mobile platform (artisg.sim.franka_world with mobile_base)."""
+    """A robot whose base can drive: a Franka on a mobile platform (artisg.sim.franka_world with mobile_base).
+
+    Attributes:
+        mobile_base: whether this robot's base can drive now (a simulated world made bolted down cannot).
+    """
+
+    mobile_base: bool
 
     def move_base(self, T_world_base: np.ndarray) -> RobotState:
         """Drive the base to T_world_base (4x4, upright) with the arm held still; returns the state after it."""

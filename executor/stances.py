@@ -181,7 +181,8 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
 
     Args:
         graph, target, method, seed, config, element_id, travel_m: as plan_open.
-        splits: arc-length fractions of the pull at which to split, in the order tried.
+        splits: arc-length fractions of the pull at which to split, in the order tried; () plans one stance only
+            (an arm bolted down).
         kwargs: passed to plan_open (q_start, encoder, rng).
 
     Raises:
@@ -224,13 +225,17 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
 def execute_stances(plan: StancePlan, robot: RobotInterface, **kwargs) -> ExecutionReport:
     """Execute each stance's trajectory in turn (executor.execute.execute, `kwargs` passed on), driving the
     base between them (MobileBase.move_base); stops at the first stance that does not complete. One report,
-    the stances' concatenated (times summed, peaks the largest)."""
+    the stances' concatenated (times summed, peaks the largest).
+
+    Raises:
+        InputError: a plan of more than one stance for a robot without a mobile base (before anything moves).
+    """
+    if len(plan.stances) > 1 and not (isinstance(robot, MobileBase) and robot.mobile_base):  # before anything moves
+        raise InputError(f"a {len(plan.stances)}-stance plan needs a robot with a mobile base (move_base); "
+                         f"{type(robot).__name__} has none: plan with splits=() for a bolted arm")
     reports: list[ExecutionReport] = []
     for k, p in enumerate(plan.stances):
         if k:
-            if not isinstance(robot, MobileBase):
-                raise InputError(f"a {len(plan.stances)}-stance plan needs a robot with a mobile base (move_base); "
-                                 f"{type(robot).__name__} has none")
             robot.connect()
             robot.move_base(p.T_world_base)
         reports.append(execute(p.trajectory, robot, **kwargs))

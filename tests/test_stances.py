@@ -166,3 +166,19 @@ def test_both_stances_are_recorded_on_one_timeline(fridge_memory, tmp_path):
     first = component_rows(path, "/world/robot/panda_link7", key, SIM_TIME)
     second = component_rows(path, "/world/robot_stance2/panda_link7", key, SIM_TIME)
     assert first and second and max(first) < min(second)  # the second stance continues the first's timeline
+
+
+def test_a_bolted_arm_refuses_a_two_stance_plan_before_moving(fridge_memory):
+    from artisg.sim.franka_world import FrankaSimWorld
+    from executor.errors import Unreachable
+    from executor.stances import execute_stances, plan_open_in_stances
+
+    case, scene, graph = fridge_memory
+    plan = plan_open_in_stances(graph, case.target, method="memory", seed=0)
+    assert len(plan.stances) == 2
+    bolted = FrankaSimWorld(scene, plan.first.T_world_base, q_start=plan.first.trajectory.q[0])
+    with pytest.raises(InputError, match="mobile base"):
+        execute_stances(plan, bolted)
+    assert bolted.data.time == 0.0  # nothing moved
+    with pytest.raises(Unreachable):  # a bolted arm plans one stance only
+        plan_open_in_stances(graph, case.target, method="memory", seed=0, splits=())
