@@ -283,10 +283,20 @@ def door_sweep(graph: SceneGraph, el: ElementNode, art, grasp_path_world: np.nda
     parent = graph.objects.get(el.parent_id)
     if parent is None or not len(parent.points):
         return None
-    mine = el.points if len(el.points) else grasp_path_world[:1]
-    others = [o.points for o in graph.elements.values() if o.parent_id == el.parent_id and o.id != el.id]
-    extent = door_axial_extent(art.axis_point, art.axis_direction, mine, parent.points, others)
+    extent = door_extent(graph, el, art.axis_point, art.axis_direction, grasp_path_world[:1])
     return door_sweep_points(art.axis_point, art.axis_direction, grasp_path_world, extent)
+
+
+def door_extent(graph: SceneGraph, el: ElementNode, axis_point_world: np.ndarray, axis_direction_world: np.ndarray,
+                fallback_world: np.ndarray) -> tuple[float, float]:
+    """The door's extent (lo, hi) [m] along its axis (executor.sweep.door_axial_extent) from the graph: the
+    parent object's points, cut at the object's other elements in line; ``fallback_world`` (K, 3) stands in
+    for the element's or the parent's points where they have none."""
+    parent = graph.objects[el.parent_id]
+    mine = el.points if len(el.points) else fallback_world
+    others = [o.points for o in graph.elements.values() if o.parent_id == el.parent_id and o.id != el.id]
+    return door_axial_extent(axis_point_world, axis_direction_world, mine,
+                             parent.points if len(parent.points) else fallback_world, others)
 
 
 def _given_element(graph: SceneGraph, target: str, element_id: str, method: str) -> Retrieval:
@@ -530,11 +540,12 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     pm = planning_model()
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
-    paths = [(pull_full, f, f) for f in cfg.opening_fractions]
-    if added:
-        paths.append((pull_kept, 1.0, 1.0 - added / art.range))
-    if tuple(span) != (0.0, 1.0):
+    if tuple(span) != (0.0, 1.0):  # one stance's part: no shorter-opening fallbacks
         paths = [(path_span(pull_full, float(span[0]), float(span[1])), 1.0, float(span[1]) - float(span[0]))]
+    else:
+        paths = [(pull_full, f, f) for f in cfg.opening_fractions]
+        if added:
+            paths.append((pull_kept, 1.0, 1.0 - added / art.range))
     attempts = [(path, f, of, r) for path, f, of in paths for r in retreats]
     for path, truncate_fraction, fraction, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter

@@ -8,6 +8,7 @@ the world frame [N].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -72,6 +73,23 @@ class RobotInterface(Protocol):
         ...
 
 
+def yaw_change_rad(T_world_from: np.ndarray, T_world_to: np.ndarray) -> float:
+    """The turn [rad] from one upright base pose (4x4) to another about world z, the short way, in [-pi, pi)."""
+    yaw = lambda T: math.atan2(float(T[1, 0]), float(T[0, 0]))
+    return (yaw(T_world_to) - yaw(T_world_from) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def drive_pose(T_world_from: np.ndarray, T_world_to: np.ndarray, s: float) -> np.ndarray:
+    """The base pose (4x4) the fraction ``s`` in [0, 1] along a MobileBase's straight drive between two upright
+    poses: position (x, y and the lift's z) linear, yaw turned the short way (yaw_change_rad)."""
+    T0 = np.asarray(T_world_from, dtype=float)
+    y = math.atan2(float(T0[1, 0]), float(T0[0, 0])) + s * yaw_change_rad(T0, T_world_to)
+    T = np.eye(4)
+    T[:2, :2] = [[math.cos(y), -math.sin(y)], [math.sin(y), math.cos(y)]]
+    T[:3, 3] = T0[:3, 3] + s * (np.asarray(T_world_to, dtype=float)[:3, 3] - T0[:3, 3])
+    return T
+
+
 @runtime_checkable
 class MobileBase(Protocol):
     """A robot whose base can drive: a Franka on a mobile platform (artisg.sim.franka_world with mobile_base).
@@ -83,5 +101,6 @@ class MobileBase(Protocol):
     mobile_base: bool
 
     def move_base(self, T_world_base: np.ndarray) -> RobotState:
-        """Drive the base to T_world_base (4x4, upright) with the arm held still; returns the state after it."""
+        """Drive the base to T_world_base (4x4, upright) along drive_pose with the arm held still; returns the
+        state after it."""
         ...

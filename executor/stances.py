@@ -34,10 +34,11 @@ from executor.execute import ExecutionReport, execute
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
-from executor.planner import APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, full_pull, plan_open, resolve_element
+from executor.planner import (APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, door_extent, full_pull, plan_open,
+                              resolve_element)
 from executor.retarget import path_span
-from executor.robot_interface import MobileBase, RobotInterface
-from executor.sweep import DOOR_EDGE_MARGIN_M, door_axial_extent
+from executor.robot_interface import MobileBase, RobotInterface, drive_pose, yaw_change_rad
+from executor.sweep import DOOR_EDGE_MARGIN_M
 
 # Where the pull is split, arc-length fractions of the whole, in the order tried: half-way first (each stance
 # then has the least to reach), then nearer either end.
@@ -85,7 +86,8 @@ class StancePlan:
 
     @property
     def timings_s(self) -> dict[str, float]:
-        """Planning time per stage [s], summed over the stances (and the failed single-stance attempt)."""
+        """Planning time per stage [s], summed over the stances (the failed single-stance attempt before them is
+        not in it: artisg.eval.open_eval's "plan" is the whole wall time)."""
         out: dict[str, float] = {}
         for p in self.stances:
             for k, v in p.timings_s.items():
@@ -100,10 +102,9 @@ def door_leaf_box(graph: SceneGraph, element_id: str, T_world_tip: np.ndarray, a
 
     Radially from the axis out to the grasp point's radius plus DOOR_EDGE_MARGIN_M; across, from
     HANDLE_STANDOFF_M behind the grasp point LEAF_THICKNESS_M into the door; along the axis, the door's extent
-    (executor.sweep.door_axial_extent from the parent object's points).
+    (planner.door_extent, as the door's sweep has it).
     """
     el = graph.elements[element_id]
-    parent = graph.objects[el.parent_id]
     c = np.asarray(axis_point_world, dtype=float).reshape(3)
     a = np.asarray(axis_direction_world, dtype=float).reshape(3)
     a = a / np.linalg.norm(a)
@@ -120,9 +121,7 @@ def door_leaf_box(graph: SceneGraph, element_id: str, T_world_tip: np.ndarray, a
     n_in = np.array([-u[1], u[0], 0.0])  # horizontal, across the leaf; pointed along the approach
     if n_in @ T[:3, 2] < 0:
         n_in = -n_in
-    mine = el.points if len(el.points) else g[None]
-    others = [o.points for o in graph.elements.values() if o.parent_id == el.parent_id and o.id != el.id]
-    lo, hi = door_axial_extent(c, a, mine, parent.points if len(parent.points) else g[None], others)
+    lo, hi = door_extent(graph, el, c, a, g[None])
     r_out = r + DOOR_EDGE_MARGIN_M
     Tb = np.eye(4)
     Tb[:3, 0], Tb[:3, 1], Tb[:3, 2] = u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]
@@ -131,23 +130,13 @@ def door_leaf_box(graph: SceneGraph, element_id: str, T_world_tip: np.ndarray, a
     return ObstacleBox(name, Tb, np.array([0.5 * r_out, 0.5 * LEAF_THICKNESS_M, 0.5 * abs(hi - lo)]))
 
 
-def _yaw(T: np.ndarray) -> float:
-    return math.atan2(float(T[1, 0]), float(T[0, 0]))
-
-
 def drive_poses(T_world_from: np.ndarray, T_world_to: np.ndarray) -> np.ndarray:
     """The base poses (K, 4, 4) along the straight drive in x, y, z and yaw (as FrankaSimWorld.move_base
     drives it), at DRIVE_STEP_M / DRIVE_STEP_RAD spacing, both ends included."""
-    p0, p1 = T_world_from[:3, 3], T_world_to[:3, 3]
-    y0 = _yaw(T_world_from)
-    dyaw = (_yaw(T_world_to) - y0 + math.pi) % (2.0 * math.pi) - math.pi
-    n = max(2, int(math.ceil(max(np.linalg.norm(p1 - p0) / DRIVE_STEP_M, abs(dyaw) / DRIVE_STEP_RAD))) + 1)
-    out = np.repeat(np.eye(4)[None], n, axis=0)
-    for k, s in enumerate(np.linspace(0.0, 1.0, n)):
-        y = y0 + s * dyaw
-        out[k, :2, :2] = [[math.cos(y), -math.sin(y)], [math.sin(y), math.cos(y)]]
-        out[k, :3, 3] = p0 + s * (p1 - p0)
-    return out
+    dyaw = yaw_change_rad(T_world_from, T_world_to)
+    travel = float(np.linalg.norm(T_world_to[:3, 3] - T_world_from[:3, 3]))
+    n = max(2, int(math.ceil(max(travel / DRIVE_STEP_M, abs(dyaw) / DRIVE_STEP_RAD))) + 1)
+    return np.stack([drive_pose(T_world_from, T_world_to, s) for s in np.linspace(0.0, 1.0, n)])
 
 
 def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_to: np.ndarray,

@@ -31,7 +31,7 @@ import numpy as np
 from artisg.errors import InputError
 from artisg.sim.records import closed_data, subtree_bodies
 from artisg.sim.sim_scene import SimScene
-from executor.robot_interface import JointCommand, RobotState
+from executor.robot_interface import JointCommand, RobotState, drive_pose, yaw_change_rad
 from robots.limits import FRANKA_LIMITS
 from robots.panda import (
     ARM_JOINT_NAMES,
@@ -89,10 +89,6 @@ def _pedestal_size_pos(z: float) -> tuple[list[float], list[float]]:
     half = max(0.5 * z, PEDESTAL_PARKED_HALF_M) if z >= PEDESTAL_MIN_HEIGHT_M else PEDESTAL_PARKED_HALF_M
     side = PEDESTAL_HALF_SIDE_M if z >= PEDESTAL_MIN_HEIGHT_M else PEDESTAL_PARKED_HALF_M
     return [side, side, half], [0.0, 0.0, -half]
-
-
-def _yaw_of(T: np.ndarray) -> float:
-    return math.atan2(float(T[1, 0]), float(T[0, 0]))
 
 
 def _min_jerk(tau: float) -> float:
@@ -272,9 +268,9 @@ class FrankaSimWorld:
         T_goal = np.array(T_world_base, dtype=float)
         _check_upright(T_goal)
         m, d = self.model, self.data
-        p0, p1 = self.T_world_base[:3, 3].copy(), T_goal[:3, 3].copy()
-        yaw0 = _yaw_of(self.T_world_base)
-        dyaw = (_yaw_of(T_goal) - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
+        T_from = self.T_world_base.copy()
+        p0, p1 = T_from[:3, 3], T_goal[:3, 3]
+        dyaw = yaw_change_rad(T_from, T_goal)
         duration = max(float(np.linalg.norm(p1[:2] - p0[:2])) / BASE_SPEED_MPS, abs(dyaw) / BASE_YAW_RATE_RAD_S,
                        abs(float(p1[2] - p0[2])) / BASE_LIFT_SPEED_MPS, BASE_MOVE_MIN_S)
         n_move = int(math.ceil(duration / self.control_period_s))
@@ -284,10 +280,10 @@ class FrankaSimWorld:
         quat = np.zeros(4)
         g = self._pedestal_geom
         for k in range(1, n_total + 1):
-            s = _min_jerk(min(k / n_move, 1.0))
-            p = p0 + s * (p1 - p0)
+            T = drive_pose(T_from, T_goal, _min_jerk(min(k / n_move, 1.0)))
+            p = T[:3, 3]
             d.mocap_pos[self._mocap] = p
-            mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw0 + s * dyaw)
+            mujoco.mju_mat2Quat(quat, T[:3, :3].flatten())
             d.mocap_quat[self._mocap] = quat
             size, pos = _pedestal_size_pos(float(p[2]))
             m.geom_size[g], m.geom_pos[g] = size, pos
