@@ -126,3 +126,53 @@ def test_head_starting_to_swing_is_not_a_camera_step():
     keep = np.ones(n, bool)
     keep[CAM_STEP_FRAME:CAM_STEP_FRAME + 2] = False  # two frames dropped at the kink, as at that drawer's
     assert find_camera_steps(t[keep], p[keep]) == []
+
+
+# Checking camera-track candidates against the images' own motion (find_camera_steps with `odometry`). The
+# images' residual per frame pair: SLAM's jitter of two frames plus the images' own error, about 2.5-3 mm
+# per axis on the benchmark's renders.
+SIGMA_ODOMETRY_M = 0.003
+GLITCH_M = np.array([0.006, -0.007, 0.005])  # a one-frame SLAM glitch, as seen in clean renders (1 cm)
+
+
+def _odometry(p_true: np.ndarray, p_slam: np.ndarray, rng: np.random.Generator):
+    """Images-vs-SLAM residuals for pairs (k - 1, k): true motion less SLAM's, plus the images' own error."""
+    def residuals(ks):
+        ks = np.asarray(ks, int)
+        true = p_true[ks] - p_true[ks - 1]
+        slam = p_slam[ks] - p_slam[ks - 1]
+        return true - slam + rng.normal(0.0, SIGMA_ODOMETRY_M / np.sqrt(2), (len(ks), 3))
+    return residuals
+
+
+def _swing_start(n: int, rng: np.random.Generator):
+    """A head that starts swinging at CAM_STEP_FRAME (0.9 m/s within a frame): (t, true p, SLAM p)."""
+    t = np.arange(n) / FPS
+    direction = np.array([0.3, -0.9, -0.3]) / np.linalg.norm([0.3, -0.9, -0.3])
+    p = np.array([0.0, 0.0, 1.6]) + np.maximum(t - t[CAM_STEP_FRAME], 0.0)[:, None] * SWING_SPEED_M_S * direction
+    return t, p, p + rng.normal(0.0, SIGMA_CAM_M, p.shape)
+
+
+def test_jump_as_the_head_starts_swinging_is_found_with_the_images():
+    # The camera track alone cannot tell this jump from the swing (the velocity gap is larger): the fault
+    # set's missed jumps were of this kind. The images show the jump and not the swing.
+    found_alone, found_checked = 0, 0
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        t, p_true, p = _swing_start(150, rng)
+        p[CAM_STEP_FRAME:] += CAM_STEP_M
+        found_alone += len(find_camera_steps(t, p))
+        steps = find_camera_steps(t, p, odometry=_odometry(p_true, p, rng))
+        assert [s.frame for s in steps] == [CAM_STEP_FRAME], seed
+        assert np.linalg.norm(steps[0].offset_m - CAM_STEP_M) < CAM_STEP_OFFSET_TOL_M
+        found_checked += 1
+    assert found_alone < found_checked
+
+
+def test_swing_and_one_frame_glitch_are_not_steps_with_the_images():
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        t, p_true, p = _swing_start(150, rng)
+        assert find_camera_steps(t, p, odometry=_odometry(p_true, p, rng)) == []
+        p[CAM_STEP_FRAME + 10] += GLITCH_M
+        assert find_camera_steps(t, p, odometry=_odometry(p_true, p, rng)) == []

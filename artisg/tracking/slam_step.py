@@ -54,6 +54,22 @@ MAD_TO_STD = 1.4826
 # Variance of a second difference x[k+1] - 2 x[k] + x[k-1] of white noise, in units of its variance.
 SECOND_DIFFERENCE_VAR = 6.0
 
+# Checking camera-track steps against the images' own frame-to-frame motion (find_camera_steps with
+# `odometry`). A camera-track gap this significant (chi2(3) quantile 1 - 1e-3) is a candidate:
+# every one of the fault set's 20 two-centimetre jumps gave 21 or more.
+CANDIDATE_CHI2_3DOF = 16.27
+# The images' residuals are scaled by their spread over this many frame pairs across the grasp ...
+SCALE_PAIRS = 40
+# ... of which at least this many must be measured.
+MIN_SCALE_PAIRS = 10
+# The scale is floored here: SLAM's per-frame jitter alone gives about 2 mm per axis a pair [m].
+ODOMETRY_STD_FLOOR_M = 0.001
+# The two measurements of a jump must agree within the chi2(3) quantile 1 - 1e-3 ...
+CONSISTENT_CHI2_3DOF = 16.27
+# ... and together exceed this chi2. On the Table III renders (100 demonstrations, 20 with a 2 cm jump) the
+# jumps scored 56-229 and every other judged candidate at most 44 (a three-frame SLAM glitch of 1 cm).
+STEP_CHI2_JOINT = 50.0
+
 
 @dataclass(frozen=True)
 class SlamStep:
@@ -99,25 +115,135 @@ def white_noise_var(p: np.ndarray) -> np.ndarray:
     return (MAD_TO_STD * mad) ** 2 / SECOND_DIFFERENCE_VAR
 
 
-def find_camera_steps(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray | None = None) -> list[SlamStep]:
+def _camera_gaps(t: np.ndarray, p: np.ndarray, frames: np.ndarray,
+                 apart: bool = False) -> list[tuple[int, np.ndarray, np.ndarray, float, float]]:
+    """For each frame k of `frames` with enough poses on both sides: (k, position gap d (3,) [m], its
+    variance per axis (3,) [m^2], its chi2, the velocity gap's chi2) of the two-sided quadratic fits.
+    The after side starts at k; with `apart` it starts at k + 1 and the before side ends at k - 2, so
+    the gap shares no frame with the pair (k - 1, k) the images measure."""
+    noise_var = white_noise_var(p) if len(p) >= 3 else np.zeros(3)
+    out = []
+    for k in frames:
+        if apart:
+            before = np.flatnonzero((t < t[k - 1]) & (t >= t[k] - STEP_WINDOW_S))
+            after = np.flatnonzero((t > t[k]) & (t <= t[k] + STEP_WINDOW_S))
+        else:
+            before = np.flatnonzero((t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
+            after = np.flatnonzero((t >= t[k]) & (t <= t[k] + STEP_WINDOW_S))
+        if len(before) < MIN_CAMERA_SIDE_FRAMES or len(after) < MIN_CAMERA_SIDE_FRAMES:
+            continue
+        xb, vb, s2b, cxb, cvb = _quadratic_at(t[before], p[before], t[k])
+        xa, va, s2a, cxa, cva = _quadratic_at(t[after], p[after], t[k])
+        d = xa - xb
+        s2b, s2a = np.maximum(s2b, noise_var), np.maximum(s2a, noise_var)
+        var = s2b * cxb + s2a * cxa
+        with np.errstate(divide="ignore", invalid="ignore"):  # a noiseless track: a step is certain
+            chi2 = float(np.sum(d ** 2 / var))
+            chi2_velocity = float(np.sum((va - vb) ** 2 / (s2b * cvb + s2a * cva)))
+        out.append((int(k), d, var, chi2, chi2_velocity))
+    return out
+
+
+def _strongest_apart(t: np.ndarray, found: list[SlamStep]) -> list[SlamStep]:
+    """Of steps within STEP_WINDOW_S of each other the most significant, earliest first."""
+    kept: list[SlamStep] = []
+    for s in sorted(found, key=lambda s: -s.chi2):
+        if all(abs(t[s.frame] - t[o.frame]) > STEP_WINDOW_S for o in kept):
+            kept.append(s)
+    return sorted(kept, key=lambda s: s.frame)
+
+
+def odometry_scale_var(residuals: np.ndarray) -> np.ndarray | None:
+    """Per-axis variance (3,) [m^2] of image-vs-SLAM residuals (K, 3) [m] (NaN rows skipped), from their
+    median absolute deviation; None with fewer than MIN_SCALE_PAIRS usable rows."""
+    r = np.asarray(residuals, float)
+    r = r[np.all(np.isfinite(r), axis=1)]
+    if len(r) < MIN_SCALE_PAIRS:
+        return None
+    mad = np.median(np.abs(r - np.median(r, axis=0)), axis=0)
+    return np.maximum(MAD_TO_STD * mad, ODOMETRY_STD_FLOOR_M) ** 2
+
+
+def joint_step(d: np.ndarray, var_d: np.ndarray, r: np.ndarray, var_r: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Two independent measurements of one SLAM jump J: the camera track's position gap d = J (variance
+    var_d per axis) and the images-vs-SLAM residual r = -J (variance var_r per axis), all [m], [m^2].
+
+    Returns (J's weighted estimate (3,) [m], its chi2 against no jump, the chi2 of the two
+    measurements' disagreement)."""
+    w_d, w_r = 1.0 / var_d, 1.0 / var_r
+    J = (w_d * d - w_r * r) / (w_d + w_r)
+    return J, float(np.sum(J ** 2 * (w_d + w_r))), float(np.sum((d + r) ** 2 / (var_d + var_r)))
+
+
+def scored_camera_candidates(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray | None,
+                             odometry) -> list[tuple[int, np.ndarray, float, float]]:
+    """The camera-track candidates that the images can judge, scored: (k, J (3,) [m], joint chi2,
+    disagreement chi2; inf where pair k looks like a one-frame glitch). See find_camera_steps;
+    exposed for calibrating its thresholds."""
+    t = np.asarray(t, float)
+    p = np.asarray(p_slam_cam, float)
+    n = len(t)
+    frames = np.arange(n) if search is None else np.flatnonzero(np.asarray(search, bool))
+    inside = frames[(frames >= 2) & (frames + 1 < n)]
+    gaps = [g for g in _camera_gaps(t, p, inside) if np.linalg.norm(g[1]) > MIN_STEP_M and g[3] > CANDIDATE_CHI2_3DOF]
+    if not gaps:
+        return []
+    sample = inside[np.unique(np.linspace(0, len(inside) - 1, min(SCALE_PAIRS, len(inside))).astype(int))]
+    ks = np.array([g[0] for g in gaps], dtype=int)
+    pairs = np.unique(np.concatenate([sample, ks - 1, ks, ks + 1]))
+    residuals = np.asarray(odometry(pairs), float)
+    var_r = odometry_scale_var(residuals[np.isin(pairs, sample)])
+    if var_r is None:
+        return []
+    at = dict(zip(pairs.tolist(), residuals))
+    scored = []
+    for k, d, var_d, _, _ in gaps:
+        r_before, r, r_after = at[k - 1], at[k], at[k + 1]
+        if not np.all(np.isfinite(np.concatenate([r_before, r, r_after]))):
+            continue
+        J, chi2, disagreement = joint_step(d, var_d, r, var_r)
+        # A one-frame SLAM glitch at k (or at k - 1) shows in pair k and, reversed, in pair k + 1 (or k - 1);
+        # a jump leaves those neighbours alone. A neighbour nearer the reversal than zero is a glitch.
+        glitch = any(np.sum((nb + r) ** 2) < np.sum(nb ** 2) for nb in (r_before, r_after))
+        scored.append((k, J, chi2, np.inf if glitch else disagreement))
+    return scored
+
+
+def find_camera_steps(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray | None = None,
+                      odometry=None) -> list[SlamStep]:
     """Relocalisations in a camera's SLAM track: frames from which its position is offset.
 
     Args:
         t: timestamps (N,) [s].
         p_slam_cam: the camera's positions (N, 3) [m] in the SLAM frame (T_slam_cam[:, :3, 3]).
         search: bool (N,), the frames where a step may begin (all when None).
+        odometry: optional callable, frames ks (K,) -> (K, 3) [m]: where the images put camera k
+            relative to camera k-1 less where SLAM does, in SLAM-frame axes, NaN where the images
+            cannot tell (artisg.tracking.visual_odometry.odometry_residuals). A jump J at k shows
+            there as -J; a head that turns or stops does not show at all.
 
     A frame k is tested with a quadratic in time through the poses of the STEP_WINDOW_S before it
     and one through k and the poses of the STEP_WINDOW_S after it, both taken at t[k] (a step
-    begins at k). It is a step when their positions are more than MIN_STEP_M apart, further than
-    STEP_CHI2_3DOF in the combined variance (each side's residual scatter, floored by the track's
-    white noise), and that gap is more significant than the gap of their velocities: a head that
-    starts or stops swinging within the window leaves a larger velocity gap than position gap.
-    Measured on the benchmark's dynamic-view demonstrations (grasped frames): every head-motion
-    position gap above STEP_CHI2_3DOF (chi2 31-65, 7 of them) came with a larger velocity gap (chi2
-    55-230); of the fault set's 20 two-centimetre relocalisations, 15 passed both tests (position
-    chi2 37-70), 5 did not (position chi2 21-29, or a velocity gap larger than the position gap
-    while the head swung).
+    begins at k); their position gap d must exceed MIN_STEP_M.
+
+    Without `odometry` (or where the images cannot tell) the camera track decides alone: d must lie
+    further than STEP_CHI2_3DOF in the combined variance (each side's residual scatter, floored
+    by the track's white noise), and be more significant than the gap of the velocities: a head
+    that starts or stops swinging within the window leaves a larger velocity gap than position
+    gap. Measured on the benchmark's dynamic-view demonstrations (grasped frames): every
+    head-motion position gap above STEP_CHI2_3DOF (chi2 31-65, 7 of them) came with a larger
+    velocity gap (chi2 55-230); of the fault set's 20 two-centimetre relocalisations, 15 passed
+    both tests (position chi2 37-70), 5 did not (position chi2 21-29, or a velocity gap larger
+    than the position gap while the head swung).
+
+    With `odometry`, a gap above CANDIDATE_CHI2_3DOF is a candidate, and the images judge it: the
+    residual r at k, with its scale from SCALE_PAIRS pairs spread over the searched frames
+    (robust: `odometry_scale_var`), is a second measurement of the same jump. The two are
+    combined (`joint_step`); the candidate is a step when they agree (disagreement chi2 below
+    CONSISTENT_CHI2_3DOF), the combined jump exceeds MIN_STEP_M and its chi2 exceeds
+    STEP_CHI2_JOINT. The offset taken off is the combined estimate. A one-frame SLAM glitch
+    shows in pair k and reversed in a neighbouring pair; where a neighbour's residual is nearer
+    -r than zero (a glitch, or images that went wrong there) the camera track decides alone.
     Of steps within STEP_WINDOW_S of each other the most significant is kept.
 
     Returns the steps, earliest first, `offset_m` (3,) [m] in the SLAM frame.
@@ -125,29 +251,21 @@ def find_camera_steps(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray 
     t = np.asarray(t, float)
     p = np.asarray(p_slam_cam, float)
     frames = np.arange(len(t)) if search is None else np.flatnonzero(np.asarray(search, bool))
-    noise_var = white_noise_var(p) if len(p) >= 3 else np.zeros(3)
     found: list[SlamStep] = []
-    for k in frames:
-        before = np.flatnonzero((t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
-        after = np.flatnonzero((t >= t[k]) & (t <= t[k] + STEP_WINDOW_S))
-        if len(before) < MIN_CAMERA_SIDE_FRAMES or len(after) < MIN_CAMERA_SIDE_FRAMES:
+    judged: set[int] = set()
+    if odometry is not None:
+        for k, J, chi2, disagreement in scored_camera_candidates(t, p, search, odometry):
+            if np.isinf(disagreement):
+                continue  # a glitch, or a neighbour the images got wrong: the camera track decides
+            judged.add(k)
+            if disagreement < CONSISTENT_CHI2_3DOF and np.linalg.norm(J) > MIN_STEP_M and chi2 > STEP_CHI2_JOINT:
+                found.append(SlamStep(k, J, chi2))
+    for k, d, _, chi2, chi2_velocity in _camera_gaps(t, p, frames):
+        if k in judged or np.linalg.norm(d) <= MIN_STEP_M:
             continue
-        xb, vb, s2b, cxb, cvb = _quadratic_at(t[before], p[before], t[k])
-        xa, va, s2a, cxa, cva = _quadratic_at(t[after], p[after], t[k])
-        d = xa - xb
-        if np.linalg.norm(d) <= MIN_STEP_M:
-            continue
-        s2b, s2a = np.maximum(s2b, noise_var), np.maximum(s2a, noise_var)
-        with np.errstate(divide="ignore", invalid="ignore"):  # a noiseless track: a step is certain
-            chi2 = float(np.sum(d ** 2 / (s2b * cxb + s2a * cxa)))
-            chi2_velocity = float(np.sum((va - vb) ** 2 / (s2b * cvb + s2a * cva)))
         if chi2 > STEP_CHI2_3DOF and chi2 > chi2_velocity:
-            found.append(SlamStep(int(k), d, chi2))
-    kept: list[SlamStep] = []
-    for s in sorted(found, key=lambda s: -s.chi2):
-        if all(abs(t[s.frame] - t[o.frame]) > STEP_WINDOW_S for o in kept):
-            kept.append(s)
-    return sorted(kept, key=lambda s: s.frame)
+            found.append(SlamStep(k, d, chi2))
+    return _strongest_apart(t, found)
 
 
 def find_slam_steps(t: np.ndarray, p_world: np.ndarray, candidates: np.ndarray,

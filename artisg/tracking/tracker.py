@@ -22,6 +22,7 @@ from artisg.tracking.pose_filter import (
 from artisg.tracking.lost_end import complete_lost_end
 from artisg.tracking.slam_step import SlamStep, filter_undoing_steps, find_camera_steps, undo_slam_steps
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
+from artisg.tracking.visual_odometry import odometry_residuals
 from robots.tracking_sphere import REFINEMENTS, MarkerLayout
 
 # Position std [m] of a measurement that earns quality 1; a std s gives min(1, ref / s).
@@ -53,6 +54,10 @@ class TrackOptions:
             while the sphere is hidden or out of view), taken off the camera poses before the
             measurements are made; then steps of the measured sphere positions at a frame the
             gate rejected, taken off the measurements before filtering again.
+        check_odometry: with `undo_slam_steps`, judge the camera track's candidate steps by the
+            camera motion the demonstration's own RGB-D images show between the two frames
+            (artisg.tracking.visual_odometry): a relocalisation jumps in SLAM, not in the images,
+            while a head that turns or stops moves both. Without depth the camera track decides alone.
     """
 
     refinement: str = "edges"
@@ -62,6 +67,7 @@ class TrackOptions:
     disambiguate: bool = True
     complete_lost_end: bool = True
     undo_slam_steps: bool = True
+    check_odometry: bool = True
 
     def __post_init__(self):
         if self.refinement not in REFINEMENTS:
@@ -206,8 +212,13 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     camera_steps: list[SlamStep] = []
     if opts.undo_slam_steps:
         R_world_slam = registration.T_world_slam[:3, :3]
+        T_slam_cam = np.asarray(demo.T_world_cam, dtype=float)
+        odometry = None
+        if opts.check_odometry:
+            def odometry(ks):
+                return odometry_residuals(demo.frames, demo.intrinsics.K, T_slam_cam, ks)
         camera_steps = [replace(s, offset_m=R_world_slam @ s.offset_m) for s in find_camera_steps(
-            t, np.asarray(demo.T_world_cam, dtype=float)[:, :3, 3], np.asarray(demo.grasped, dtype=bool))]
+            t, T_slam_cam[:, :3, 3], np.asarray(demo.grasped, dtype=bool), odometry=odometry)]
         T_world_cam = undo_slam_steps(T_world_cam, camera_steps)
     T_meas = np.full((n, 4, 4), np.nan)
     cov = np.full((n, 6, 6), np.nan)
