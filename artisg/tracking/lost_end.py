@@ -52,19 +52,58 @@ def joint_motion(joint_type: str, point: np.ndarray, direction: np.ndarray, amou
     return T
 
 
-def predicted_end(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, lost: np.ndarray,
-                  estimate, tau_s: float) -> np.ndarray:
-    """Poses T_world_tip (N, 4, 4) with the `lost` frames (bool (N,), all after the last `measured` one)
-    predicted along the joint `estimate` (an artisg.articulation.ArticulationEstimate of the measured
-    span); other rows unchanged."""
-    out = np.array(T_world_tip, dtype=float)
+def last_rate(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, estimate) -> float:
+    """The joint's rate [rad/s or m/s] over the last RATE_WINDOW_S of the `measured` frames (0 with fewer
+    than MIN_RATE_SAMPLES there)."""
     k_last = int(np.flatnonzero(measured)[-1])
     ks = np.flatnonzero(measured & (t >= t[k_last] - RATE_WINDOW_S))
-    s = joint_coordinate(out[ks, :3, 3], estimate.type, estimate.axis_point, estimate.axis_direction)
-    rate = float(np.polyfit(t[ks] - t[k_last], s, 1)[0]) if len(ks) >= MIN_RATE_SAMPLES else 0.0
+    if len(ks) < MIN_RATE_SAMPLES:
+        return 0.0
+    s = joint_coordinate(np.asarray(T_world_tip, float)[ks, :3, 3], estimate.type, estimate.axis_point,
+                         estimate.axis_direction)
+    return float(np.polyfit(t[ks] - t[k_last], s, 1)[0])
+
+
+def lost_amounts(t: np.ndarray, k_last: int, lost: np.ndarray, rate: float, tau_s: float,
+                 followed: np.ndarray | None = None) -> np.ndarray:
+    """The joint's motion since frame k_last at each `lost` frame (N,) [rad or m] (0 elsewhere).
+
+    Without `followed` (or where it is NaN throughout) the last rate decays with tau_s:
+    rate * tau * (1 - exp(-(t - t_last) / tau)). With `followed` ((N,), the motion measured some other
+    way at some lost frames, NaN elsewhere: artisg.tracking.leaf_follow) those frames take it, lost
+    frames between two measured values (the last measurement counting as 0) are interpolated in
+    time, and frames after the last one continue from it at its rate, decaying the same way."""
+    amounts = np.zeros(len(t))
+    L = np.flatnonzero(lost)
+    known_k = [k_last] + ([] if followed is None else [int(k) for k in L if np.isfinite(followed[k])])
+    known_v = [0.0] + [float(followed[k]) for k in known_k[1:]]
+    k_end, v_end = known_k[-1], known_v[-1]
+    if len(known_k) >= 3:  # the followed motion's own last rate
+        tail = [i for i, k in enumerate(known_k) if t[k] >= t[k_end] - RATE_WINDOW_S]
+        if len(tail) >= 2:
+            rate = float(np.polyfit(t[[known_k[i] for i in tail]] - t[k_end], [known_v[i] for i in tail], 1)[0])
+    for k in L:
+        if k <= k_end:
+            amounts[k] = float(np.interp(t[k], t[known_k], known_v))
+        else:
+            amounts[k] = v_end + rate * tau_s * (1.0 - np.exp(-(t[k] - t[k_end]) / tau_s))
+    return amounts
+
+
+def predicted_end(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, lost: np.ndarray,
+                  estimate, tau_s: float, followed: np.ndarray | None = None,
+                  axis_point: np.ndarray | None = None) -> np.ndarray:
+    """Poses T_world_tip (N, 4, 4) with the `lost` frames (bool (N,), all after the last `measured` one)
+    moved along the joint `estimate` (an artisg.articulation.ArticulationEstimate of the measured
+    span) from the last measured pose by `lost_amounts`; other rows unchanged. `axis_point` (3,) [m]
+    moves a revolute axis (same direction) for that motion, e.g. to where a followed door leaf turns."""
+    out = np.array(T_world_tip, dtype=float)
+    k_last = int(np.flatnonzero(measured)[-1])
+    rate = last_rate(t, out, measured, estimate)
+    amounts = lost_amounts(t, k_last, lost, rate, tau_s, followed)
+    point = estimate.axis_point if axis_point is None else np.asarray(axis_point, float)
     for k in np.flatnonzero(lost):
-        amount = rate * tau_s * (1.0 - np.exp(-(t[k] - t[k_last]) / tau_s))
-        out[k] = joint_motion(estimate.type, estimate.axis_point, estimate.axis_direction, amount) @ out[k_last]
+        out[k] = joint_motion(estimate.type, point, estimate.axis_direction, amounts[k]) @ out[k_last]
     return out
 
 
@@ -79,10 +118,16 @@ def lost_end_frames(grasped: np.ndarray, measured: np.ndarray) -> np.ndarray:
     return out
 
 
-def complete_lost_end(t, T_world_tip, grasped, measured, evidence, tau_s: float) -> tuple[np.ndarray, bool]:
+def complete_lost_end(t, T_world_tip, grasped, measured, evidence, tau_s: float,
+                      follow=None) -> tuple[np.ndarray, bool]:
     """T_world_tip (N, 4, 4) with the grasped frames after the last measurement predicted on the joint that
     `evidence` (the measured-span Trajectory) shows; (poses, whether any frame was predicted). Without a
-    lost end, or when no joint can be fitted to the evidence, the poses come back unchanged."""
+    lost end, or when no joint can be fitted to the evidence, the poses come back unchanged.
+
+    `follow`, optional: callable (estimate, measured (N,) bool, lost (N,) bool, rate) -> an object with
+    `turn_rad` ((N,) the motion since the last measurement, measured at some lost frames, NaN
+    elsewhere) and `axis_point` ((3,) where that motion turns about, or None): revolute joints only,
+    the door leaf in depth (artisg.tracking.leaf_follow.follow_leaf)."""
     from artisg.articulation import estimate_from_trajectory
 
     lost = lost_end_frames(grasped, measured)
@@ -93,4 +138,9 @@ def complete_lost_end(t, T_world_tip, grasped, measured, evidence, tau_s: float)
     except ArtisgError:
         return np.asarray(T_world_tip, float), False
     m = np.asarray(grasped, bool) & np.asarray(measured, bool)
-    return predicted_end(np.asarray(t, float), T_world_tip, m, lost, est, tau_s), True
+    t = np.asarray(t, float)
+    followed, axis_point = None, None
+    if follow is not None and est.type == "revolute":
+        leaf = follow(est, m, lost, last_rate(t, T_world_tip, m, est))
+        followed, axis_point = leaf.turn_rad, leaf.axis_point
+    return predicted_end(t, T_world_tip, m, lost, est, tau_s, followed, axis_point), True

@@ -19,6 +19,7 @@ from artisg.tracking.pose_filter import (
     continuous_quaternions,
     filter_poses,
 )
+from artisg.tracking.leaf_follow import follow_leaf
 from artisg.tracking.lost_end import complete_lost_end
 from artisg.tracking.slam_step import SlamStep, filter_undoing_steps, find_camera_steps, undo_slam_steps
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
@@ -49,6 +50,9 @@ class TrackOptions:
         complete_lost_end: with `smooth`, predict the grasped frames after the last measurement
             along the joint the measured part shows (artisg.tracking.lost_end), instead of holding
             the last pose; they stay "predicted" with quality 0.
+        follow_leaf: with `complete_lost_end`, on a revolute joint take the lost frames' angle from
+            the door leaf in their depth images (artisg.tracking.leaf_follow) where it is found,
+            instead of the decaying last rate; the frames stay "predicted", never evidence.
         undo_slam_steps: find SLAM relocalisations during the grasp and take them off the later
             frames (artisg.tracking.slam_step): first steps of the camera's SLAM track (they show
             while the sphere is hidden or out of view), taken off the camera poses before the
@@ -68,6 +72,7 @@ class TrackOptions:
     complete_lost_end: bool = True
     undo_slam_steps: bool = True
     check_odometry: bool = True
+    follow_leaf: bool = True
 
     def __post_init__(self):
         if self.refinement not in REFINEMENTS:
@@ -264,18 +269,25 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
                          np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px),
                          tuple(camera_steps) + tuple(steps))
     if opts.smooth and opts.complete_lost_end:
-        result = _complete_lost_end(result, T_world_tip, opts)
+        follow = None
+        if opts.follow_leaf:
+            T_world_cam_final = undo_slam_steps(T_world_cam, steps)  # the sphere track's steps are the camera's
+
+            def follow(est, measured, lost, rate):
+                return follow_leaf(demo.frames, demo.intrinsics.K, T_world_cam_final, t, measured, lost,
+                                   T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate)
+        result = _complete_lost_end(result, T_world_tip, opts, follow)
     return result
 
 
-def _complete_lost_end(result: TrackResult, T_world_tip: np.ndarray, opts: TrackOptions) -> TrackResult:
+def _complete_lost_end(result: TrackResult, T_world_tip: np.ndarray, opts: TrackOptions, follow=None) -> TrackResult:
     """`result` with the grasped frames after the last measurement predicted along the measured span's joint."""
     try:
         evidence = result.evidence_trajectory()
     except TrackingError:
         return result
     T, changed = complete_lost_end(result.trajectory.t, T_world_tip, result.grasped,
-                                   result.status == STATUS_MEASURED, evidence, opts.filter.velocity_tau_s)
+                                   result.status == STATUS_MEASURED, evidence, opts.filter.velocity_tau_s, follow)
     if not changed:
         return result
     poses = np.concatenate([T[:, :3, 3], continuous_quaternions(Rotation.from_matrix(T[:, :3, :3]).as_quat())], axis=1)

@@ -1,0 +1,289 @@
+"""Following a door's leaf in the depth images once the camera has lost the hand on it.
+
+A drop-down door (dishwasher, oven) ends with the hand under the door, out of a standing
+person's sight, and a sphere hidden while the door swings leaves the rest of the swing unseen:
+the sphere track stops, the door does not. The door leaf itself stays in view, and the hand
+holds it, so the leaf's angle about the joint axis is the tip's angle too.
+
+The leaf is found in the plane at right angles to the axis (the cross-section): with the axis
+fitted to the measured span (point p, direction u), every depth point x of a frame is written as
+its travel along the axis a = (x - p) . u and its cross-section position c = ((x - p) . e1,
+(x - p) . e2), where e1 is the radial direction of the last measured tip and e2 = u x e1. The leaf
+is a slab whose faces are parallel to the axis: in the cross-section, a straight segment from near
+the axis out to the handle. Its direction is the leaf's angle, whichever face the camera sees (the
+outer face early, the inner one once the door has turned past the line of sight) and whatever the
+hinge's offset from the axis. Per frame:
+
+1. depth pixels on a PIXEL_STRIDE grid, lifted to the world with the frame's (registered) camera
+   pose, kept where a lies within LEAF_HALF_WIDTH_M of the tip's and the radius |c| between
+   LEAF_MIN_RADIUS_FRACTION of the tip's radius and LEAF_RADIUS_MARGIN_M beyond it;
+2. of those, the ones whose angle lies within LEAF_WEDGE_DEG of where the leaf is expected (the
+   last angle found, moved on at the last rate);
+3. a straight line through them by RANSAC (LINE_INLIER_M) and least squares on its inliers; its
+   direction, pointing away from the axis, is the leaf angle.
+
+The leaf angle is referred to the tip by the last measured frames, where both are known (where
+the leaf is not seen in them, the tip is taken to lie on its line); the angle found later then
+turns the last measured tip pose about the axis. A frame where too few
+points lie on a line (MIN_LEAF_POINTS) is left out, and the wedge widens with the time since the
+leaf was last found (LEAF_WEDGE_GROWTH_DEG_S); the follow ends when nothing has been found for
+MAX_GAP_S.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+PIXEL_STRIDE = 4  # depth pixels used: every 4th row and column (160 x 120 at 640 x 480)
+LEAF_HALF_WIDTH_M = 0.2  # leaf points lie within this of the tip along the axis [m]
+LEAF_MIN_RADIUS_FRACTION = 0.35  # ... from this fraction of the tip's distance to the axis ...
+LEAF_RADIUS_MARGIN_M = 0.05  # ... out to this beyond it [m]
+LEAF_WEDGE_DEG = 10.0  # ... and within this angle of the leaf's expected angle [deg]
+# The first pass, about the fitted axis (which may be off, see follow_leaf), looks twice as wide: about a
+# misplaced axis a leaf's points do not share one angle.
+FIRST_PASS_WEDGE_DEG = 20.0
+LINE_INLIER_M = 0.012  # RANSAC inlier distance from the leaf's line in the cross-section [m]
+RANSAC_ITERATIONS = 60
+MIN_LEAF_POINTS = 120  # fewest inliers for a leaf angle
+# The leaf's line passes at most this far from the fitted axis [m]: hinge offset and thickness are a few
+# centimetres, but an axis fitted to a short arc can be 10-15 cm off along the leaf (its radius is the
+# least determined part); the leaf's lines then fix it (see follow_leaf).
+LEAF_AXIS_OFFSET_MAX_M = 0.2
+MIN_AXIS_LINES = 5  # leaf lines needed to re-place the axis at their intersection ...
+MIN_AXIS_SPREAD_DEG = 15.0  # ... spread over at least this angle
+# The fitted axis is kept while the leaf's lines pass it this near (median) [m]: a face is a few centimetres
+# off the hinge line. Further, the axis is re-placed, and lines twice as far from the new one dropped.
+LINE_THROUGH_AXIS_M = 0.04
+LEAF_MIN_SPAN_FRACTION = 0.3  # its inliers span at least this fraction of the radius band along it
+RATE_WINDOW_S = 0.2  # the leaf's rate is fitted over the angles found this recently [s]
+MAX_RATE_RAD_S = 3.0  # the leaf turns at most this fast [rad/s] (a person swinging a door: ~1-2)
+REFERENCE_FRAMES = 5  # measured frames at the end of the span that refer the leaf to the tip ...
+# ... looking this far either side of the tip's angle [deg]: a handle stands 5-8 cm off the face it is on,
+# and a fridge door is 5-7 cm thick, so the face seen can lie 10-15 deg from the tip at 0.6 m.
+REFERENCE_WEDGE_DEG = 20.0
+LEAF_WEDGE_GROWTH_DEG_S = 30.0  # the wedge widens by this for each second since the leaf was last found
+MAX_GAP_S = 1.0  # the follow stops once the leaf has not been found for this long [s]
+
+
+class _AxisFrame:
+    """The joint's cross-section frame: origin p, axis u, e1 towards the reference tip, e2 = u x e1."""
+
+    def __init__(self, point: np.ndarray, direction: np.ndarray, tip: np.ndarray):
+        self.p = np.asarray(point, float)
+        self.u = np.asarray(direction, float) / np.linalg.norm(direction)
+        r = np.asarray(tip, float) - self.p
+        r = r - (r @ self.u) * self.u
+        self.radius = float(np.linalg.norm(r))
+        self.e1 = r / max(self.radius, 1e-12)
+        self.e2 = np.cross(self.u, self.e1)
+        self.a_tip = float((np.asarray(tip, float) - self.p) @ self.u)
+
+    def coordinates(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Axial travel (n,) [m] and cross-section positions (n, 2) [m] of world points x (n, 3)."""
+        r = x - self.p
+        return r @ self.u, np.column_stack([r @ self.e1, r @ self.e2])
+
+    def angle(self, x: np.ndarray) -> float:
+        """Angle [rad] of world point x (3,) about the axis, from e1 towards e2."""
+        _, c = self.coordinates(np.asarray(x, float)[None])
+        return float(math.atan2(c[0, 1], c[0, 0]))
+
+
+def _world_points(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+    """World points (n, 3) [m] of the depth pixels on the PIXEL_STRIDE grid that have a reading."""
+    z = depth_m[::PIXEL_STRIDE, ::PIXEL_STRIDE].astype(float)
+    v, u = np.mgrid[0:depth_m.shape[0]:PIXEL_STRIDE, 0:depth_m.shape[1]:PIXEL_STRIDE]
+    ok = np.isfinite(z) & (z > 0)
+    z, u, v = z[ok], u[ok], v[ok]
+    X = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+    return X @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+
+
+def _wrap(angle: np.ndarray | float):
+    return (np.asarray(angle) + math.pi) % (2 * math.pi) - math.pi
+
+
+def leaf_line(c: np.ndarray, expected_rad: float, rng: np.random.Generator,
+              half_width_rad: float = math.radians(LEAF_WEDGE_DEG)) -> tuple[float, np.ndarray] | None:
+    """The leaf's line in the cross-section from points c (n, 2) [m] already cut to the leaf's radius
+    band, looked for within `half_width_rad` of `expected_rad`: (direction angle [rad], pointing away
+    from the axis; a point on it (2,) [m]), or None where fewer than MIN_LEAF_POINTS lie on a line."""
+    phi = np.arctan2(c[:, 1], c[:, 0])
+    c = c[np.abs(_wrap(phi - expected_rad)) < half_width_rad]
+    if len(c) < MIN_LEAF_POINTS:
+        return None
+    best, best_count = None, 0
+    for _ in range(RANSAC_ITERATIONS):
+        i, j = rng.choice(len(c), 2, replace=False)
+        d = c[j] - c[i]
+        norm = float(np.hypot(d[0], d[1]))
+        if norm < 0.05:
+            continue
+        n = np.array([-d[1], d[0]]) / norm
+        inliers = np.abs((c - c[i]) @ n) < LINE_INLIER_M
+        count = int(inliers.sum())
+        if count > best_count:
+            best, best_count = inliers, count
+    if best is None or best_count < MIN_LEAF_POINTS:
+        return None
+    pts = c[best]
+    centre = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
+    direction = vt[0] if vt[0] @ centre >= 0 else -vt[0]  # away from the axis
+    # The leaf is hinged on the axis and reaches out to the hand: its line passes near the axis and its
+    # points run along it over a good part of the radius (not across it: an edge, a handle, a shelf).
+    along = pts @ direction
+    if abs(float(centre[0] * direction[1] - centre[1] * direction[0])) > LEAF_AXIS_OFFSET_MAX_M:
+        return None
+    if float(along.max() - along.min()) < LEAF_MIN_SPAN_FRACTION * float(np.max(np.hypot(c[:, 0], c[:, 1]))):
+        return None
+    return float(math.atan2(direction[1], direction[0])), centre
+
+
+def _intersection(lines: list[tuple[float, np.ndarray]]) -> np.ndarray:
+    """The point (2,) [m] nearest, in least squares, to lines given as (direction angle, point on it)."""
+    A = np.zeros((2, 2))
+    b = np.zeros(2)
+    for angle, q in lines:
+        n = np.array([-math.sin(angle), math.cos(angle)])
+        A += np.outer(n, n)
+        b += n * (n @ q)
+    return np.linalg.solve(A, b)
+
+
+def _distance(line: tuple[float, np.ndarray], q: np.ndarray) -> float:
+    """Distance [m] of point q (2,) from a line (direction angle [rad], point on it (2,) [m])."""
+    angle, c = line
+    return abs(float((c - q) @ np.array([-math.sin(angle), math.cos(angle)])))
+
+
+def _follow_pass(frames, K, T_world_cam, t, m, lost, tips_world, point, direction, rate_rad_s: float,
+                 seed: int, wedge_deg: float) -> tuple[np.ndarray, dict[int, tuple[float, np.ndarray]]]:
+    """One follow of the leaf about the axis (point, direction): (turn (N,) [rad], NaN where not found;
+    the leaf line found per frame, in this axis's cross-section)."""
+    rng = np.random.default_rng(seed)
+    n = len(t)
+    turn = np.full(n, np.nan)
+    lines: dict[int, tuple[float, np.ndarray]] = {}
+    k_last = int(m[-1])
+    frame = _AxisFrame(point, direction, tips_world[k_last])
+    r_lo = LEAF_MIN_RADIUS_FRACTION * frame.radius
+    r_hi = frame.radius + LEAF_RADIUS_MARGIN_M
+
+    def cut(k: int) -> np.ndarray:
+        a, c = frame.coordinates(_world_points(frames[k].depth_m(), K, T_world_cam[k]))
+        rho = np.hypot(c[:, 0], c[:, 1])
+        keep = (np.abs(a - frame.a_tip) < LEAF_HALF_WIDTH_M) & (rho > r_lo) & (rho < r_hi)
+        return c[keep]
+
+    # Refer the leaf to the tip: leaf angle minus tip angle over the last measured frames.
+    offsets = []
+    for k in m[-REFERENCE_FRAMES:]:
+        tip_angle = frame.angle(tips_world[k])
+        found = leaf_line(cut(int(k)), tip_angle, rng, math.radians(REFERENCE_WEDGE_DEG))
+        if found is not None:
+            offsets.append(float(_wrap(found[0] - tip_angle)))
+    # Where the leaf is not seen there (a gripper or a hand in front of it), the tip is taken to lie on
+    # the leaf's line: a handle's 5-8 cm standoff then turns into a 5-8 deg error at 0.6 m.
+    offset = float(np.median(offsets)) if offsets else 0.0
+    sign = 1.0 if rate_rad_s >= 0 else -1.0
+    rate = float(np.clip(rate_rad_s, -MAX_RATE_RAD_S, MAX_RATE_RAD_S))
+    angle, t_prev = 0.0, float(t[k_last])  # tip angle: 0 at the last measurement
+    history: list[tuple[float, float]] = [(t_prev, 0.0)]
+    for k in np.flatnonzero(lost):
+        gap = float(t[k]) - t_prev
+        if gap > MAX_GAP_S:
+            break
+        expected = angle + rate * gap
+        half_width = math.radians(wedge_deg + LEAF_WEDGE_GROWTH_DEG_S * gap)
+        found = leaf_line(cut(int(k)), expected + offset, rng, half_width)
+        if found is None:
+            continue
+        new = expected + float(_wrap(found[0] - offset - expected))
+        history.append((float(t[k]), new))
+        recent = [h for h in history if h[0] >= float(t[k]) - RATE_WINDOW_S]
+        if len(recent) >= 2:
+            ts, ys = np.array(recent).T
+            rate = sign * float(np.clip(sign * np.polyfit(ts - ts[-1], ys, 1)[0], 0.0, MAX_RATE_RAD_S))
+        angle, t_prev = new, float(t[k])
+        turn[k] = new
+        lines[int(k)] = found
+    return turn, lines
+
+
+def _replaced_axis(lines: dict[int, tuple[float, np.ndarray]], frame: "_AxisFrame") -> np.ndarray | None:
+    """Where the axis (3,) [m] is re-placed by the leaf lines found about `frame`'s axis, or None to keep it."""
+    if len(lines) < MIN_AXIS_LINES:
+        return None
+    if np.degrees(np.ptp(np.unwrap([v[0] for v in lines.values()]))) < MIN_AXIS_SPREAD_DEG:
+        return None
+    if np.median([_distance(line, np.zeros(2)) for line in lines.values()]) <= LINE_THROUGH_AXIS_M:
+        return None
+    # The fitted axis is off (a short arc's radius): the leaf turns about the point its lines meet.
+    q = _intersection(list(lines.values()))
+    near = [line for line in lines.values() if _distance(line, q) <= 2.0 * LINE_THROUGH_AXIS_M]
+    if len(near) < MIN_AXIS_LINES:
+        return None
+    q = _intersection(near)
+    return frame.p + q[0] * frame.e1 + q[1] * frame.e2
+
+
+@dataclass(frozen=True)
+class LeafFollow:
+    """The door leaf followed through the lost frames.
+
+    Attributes:
+        turn_rad: (N,) the tip's turn about the axis since the last measured frame, at each lost frame
+            where the leaf was found (sign as artisg.tracking.lost_end.joint_coordinate); NaN elsewhere.
+        axis_point: (3,) [m] the axis re-placed where the leaf's lines meet (same direction as the
+            fitted axis), or None where they were too few or too alike to say.
+    """
+
+    turn_rad: np.ndarray
+    axis_point: np.ndarray | None
+
+
+def follow_leaf(frames, K: np.ndarray, T_world_cam: np.ndarray, t: np.ndarray, measured: np.ndarray,
+                lost: np.ndarray, tips_world: np.ndarray, point: np.ndarray, direction: np.ndarray,
+                rate_rad_s: float = 0.0, seed: int = 0) -> LeafFollow:
+    """The door leaf in each lost frame's depth image, and so the tip's turn about the axis.
+
+    Args:
+        frames: the demonstration's frames (each with .depth_m()).
+        K: 3x3 intrinsics [px].
+        T_world_cam: registered camera poses (N, 4, 4) [m].
+        t: timestamps (N,) [s].
+        measured: bool (N,), grasped frames with a sphere measurement.
+        lost: bool (N,), the grasped frames after the last measurement, to follow.
+        tips_world: tip positions (N, 3) [m] of the track (valid at the measured frames).
+        point, direction: the revolute axis fitted to the measured span [m].
+        rate_rad_s: the tip's turn rate at the last measurement [rad/s]; the leaf is first looked for
+            where it puts it, and later rates keep its sign (a door does not swing back on its own).
+        seed: RANSAC's seed.
+
+    The leaf's lines of all found frames pass near the true axis (a face is a few centimetres off
+    the hinge line). Where they pass the fitted axis further than LINE_THROUGH_AXIS_M (median) and
+    there are MIN_AXIS_LINES or more, spread over MIN_AXIS_SPREAD_DEG, the fitted axis is off (a
+    short arc fixes the axis's direction well and its radius badly): it is re-placed at the lines'
+    least-squares intersection, lines passing further than twice that from it are dropped, and the
+    intersection is taken again. Angles are directions, so they do not depend on where the axis is.
+    """
+    n = len(t)
+    m = np.flatnonzero(measured)
+    if len(m) == 0 or not np.any(lost):
+        return LeafFollow(np.full(n, np.nan), None)
+
+    def follow(about: np.ndarray, wedge_deg: float):
+        return _follow_pass(frames, K, T_world_cam, t, m, lost, tips_world, about, direction, rate_rad_s, seed,
+                            wedge_deg)
+
+    _, lines = follow(np.asarray(point, float), FIRST_PASS_WEDGE_DEG)
+    axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))
+    turn, _ = follow(np.asarray(point, float) if axis_point is None else axis_point, LEAF_WEDGE_DEG)
+    return LeafFollow(turn, axis_point)
+
+
+__all__ = ["LeafFollow", "follow_leaf", "leaf_line"]

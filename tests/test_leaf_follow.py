@@ -1,0 +1,127 @@
+"""Following a door leaf in depth images after the sphere is lost: synthetic depth of a flat leaf turning
+about a horizontal axis (a drop-down door) above a floor, seen by a fixed camera."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from artisg.tracking.leaf_follow import follow_leaf
+from artisg.transforms import make_transform
+from robots.camera import PinholeIntrinsics
+
+W, H = 640, 480
+K = PinholeIntrinsics(W, H, 433.0, 433.0, (W - 1) / 2, (H - 1) / 2).K
+AXIS_P = np.array([0.0, 0.0, 0.1])  # hinge line along world x, 10 cm above the floor [m]
+AXIS_U = np.array([1.0, 0.0, 0.0])
+LEAF_HALF_WIDTH_M = 0.3
+LEAF_LENGTH_M = 0.65
+HANDLE_RADIUS_M = 0.6  # the tip holds the leaf this far from the hinge ...
+HANDLE_STANDOFF_M = 0.04  # ... and this far in front of its face [m]
+FPS = 30.0
+N_MEASURED, N_LOST = 20, 45
+TURN_TOL_DEG = 0.5  # followed turn vs the true one (measured: 0.08 deg, 2 mm depth noise)
+AXIS_TOL_M = 0.01  # re-placed axis vs the true hinge line (measured: 0.3 mm)
+
+
+class _Frame:
+    def __init__(self, depth):
+        self._depth = depth
+
+    def depth_m(self):
+        return self._depth
+
+
+def _leaf_angle(k: int) -> float:
+    """The leaf's angle from vertical [rad]: 0.1 rad while measured, then a smooth swing to 1.2 rad."""
+    if k < N_MEASURED:
+        return 0.1 * k / N_MEASURED
+    s = min(1.0, (k - N_MEASURED) / (N_LOST - 10))
+    return 0.1 + 1.1 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+
+
+def _leaf_frame(angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors (along the leaf away from the hinge, face normal towards the camera side)."""
+    along = np.array([0.0, -math.sin(angle), math.cos(angle)])  # turns from up towards -y (the person)
+    normal = np.array([0.0, -math.cos(angle), -math.sin(angle)])
+    return along, normal
+
+
+def _tip(angle: float) -> np.ndarray:
+    along, normal = _leaf_frame(angle)
+    return AXIS_P + HANDLE_RADIUS_M * along + HANDLE_STANDOFF_M * normal
+
+
+def _depth(T_world_cam: np.ndarray, angle: float) -> np.ndarray:
+    """Planar depth [m] of the leaf (a rectangle through the hinge line) and the floor z = 0."""
+    v, u = np.mgrid[0:H, 0:W]
+    rays_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], axis=-1)
+    R, o = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    rays = rays_cam @ R.T  # world direction per unit of planar depth
+    depth = np.full((H, W), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_floor = -o[2] / rays[..., 2]
+        depth = np.where(z_floor > 0, z_floor, depth)
+        along, normal = _leaf_frame(angle)
+        z_leaf = ((AXIS_P - o) @ normal) / (rays @ normal)
+        hit = o + z_leaf[..., None] * rays - AXIS_P
+        on = (z_leaf > 0) & (np.abs(hit @ AXIS_U) < LEAF_HALF_WIDTH_M) & (hit @ along > 0) & (hit @ along < LEAF_LENGTH_M)
+        depth = np.where(on & (z_leaf < depth), z_leaf, depth)
+    depth[~np.isfinite(depth)] = np.nan
+    return depth.astype(np.float32)
+
+
+def _scene(rng):
+    # A person-height camera 1.1 m in front of the door (-y), looking down at it.
+    eye = np.array([0.15, -1.1, 1.5])
+    target = np.array([0.0, -0.2, 0.35])
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    T_world_cam = make_transform(np.column_stack([x, np.cross(z, x), z]), eye)
+    n = N_MEASURED + N_LOST
+    t = np.arange(n) / FPS
+    angles = np.array([_leaf_angle(k) for k in range(n)])
+    frames = []
+    for a in angles:
+        d = _depth(T_world_cam, a)
+        frames.append(_Frame(d + rng.normal(0.0, 0.002, d.shape).astype(np.float32)))
+    tips = np.array([_tip(a) for a in angles])
+    measured = np.arange(n) < N_MEASURED
+    return frames, np.repeat(T_world_cam[None], n, axis=0), t, measured, ~measured, tips, angles
+
+
+def test_leaf_is_followed_through_the_lost_end():
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(0))
+    rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
+    leaf = follow_leaf(frames, K, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=rate)
+    found = np.isfinite(leaf.turn_rad)
+    assert found[lost].mean() > 0.9
+    # The leaf turns from +z towards -y: about +x that is a positive angle, and the tip turns with it.
+    true_turn = angles - angles[N_MEASURED - 1]
+    err = np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found]))
+    assert err.max() < TURN_TOL_DEG, err.max()
+    assert leaf.axis_point is None  # the given axis is right: kept
+
+
+def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(1))
+    rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
+    # An axis fitted to a 6 deg arc: right direction, 12 cm too high (along the leaf: its radius is off).
+    wrong = AXIS_P + np.array([0.0, 0.0, 0.12])
+    leaf = follow_leaf(frames, K, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate)
+    assert leaf.axis_point is not None
+    r = leaf.axis_point - AXIS_P
+    assert np.linalg.norm(r - (r @ AXIS_U) * AXIS_U) < AXIS_TOL_M
+    found = np.isfinite(leaf.turn_rad)
+    assert found[lost].mean() > 0.8
+    true_turn = angles - angles[N_MEASURED - 1]
+    assert np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found])).max() < 1.5 * TURN_TOL_DEG
+
+
+def test_nothing_is_followed_without_a_leaf_in_view():
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(2))
+    empty = [type(f)(np.full_like(f.depth_m(), np.nan)) for f in frames]
+    leaf = follow_leaf(empty, K, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=1.0)
+    assert not np.isfinite(leaf.turn_rad).any() and leaf.axis_point is None
