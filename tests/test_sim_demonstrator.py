@@ -434,3 +434,22 @@ def test_cli_wires_the_arguments(tmp_path, monkeypatch, capsys):
     args = _cli(["demo", "kitchen", "--element", "x", "--duration", "99", "--out", str(tmp_path / "d")])
     with pytest.raises(InputError, match="--duration must be between"):
         args.run(args)
+
+
+def test_person_steps_back_where_furniture_hides_the_anchor():
+    # Kitchen seed 5: furniture stands in front of the wall marker, and from no spot 0.6-0.9 m in front of
+    # it is the marker in sight (the Table III drawer case 18 first looked at a cabinet side instead).
+    from artisg.eval.tracking_suite import DEMO_SEED_BASE
+    from artisg.sim.anchor import anchor_plate_half_side_m, scene_anchor
+    from artisg.sim.scanner import marker_in_sight
+
+    scene = build_scene("kitchen", seed=5)
+    anchor = scene_anchor(scene)
+    data0 = closed_data(scene.model, scene.records)
+    half = anchor_plate_half_side_m(anchor)
+    for condition in (1, 2):
+        rng_plan, *_ = np.random.default_rng([DEMO_SEED_BASE, 18, condition]).spawn(5)
+        plan = plan_demo(scene, "drawer_0/handle_0", view="dynamic", rng=rng_plan)
+        eye = plan.T_world_cam[0, :3, 3]
+        assert marker_in_sight(scene.model, data0, anchor.T_world_anchor, half, eye)
+        assert np.linalg.norm(eye[:2] - anchor.T_world_anchor[:2, 3]) > 0.9  # it stepped back

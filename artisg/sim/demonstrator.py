@@ -54,6 +54,8 @@ ANCHOR_DWELL_S = (1.0, 1.3)  # looking at the anchor marker [s]
 ANCHOR_VIEW_DISTANCE_M = (0.6, 0.9)  # body to the anchor, horizontally [m]
 ANCHOR_VIEW_ANGLE_DEG = (15.0, 35.0)  # off the marker's normal, either side [deg]
 ANCHOR_VIEW_CANDIDATES = 16
+# Where no spot of the first ring is free and in sight: (distance [m], angle off the normal [deg]) rings further out.
+ANCHOR_VIEW_FALLBACKS = (((0.9, 1.4), (0.0, 50.0)), ((1.4, 2.2), (0.0, 50.0)))
 START_DWELL_S = (0.3, 0.5)  # registration "shared": standing before the reach [s]
 WALK_SPEED_M_S = 0.8
 MIN_WALK_S = 1.2
@@ -555,21 +557,31 @@ def _anchor_viewpoint(rng, anchor: PlacedAnchor, clearance: _Clearance, model=No
                       eye_m: float | None = None) -> np.ndarray:
     """Body position (2,) [m] in front of the anchor marker: near, and a little to one side (a square
     marker seen head-on gives the least accurate rotation), with a clear line of sight from the eye to
-    the marker (ray cast against the closed scene when `model`, `data` and `eye_m` are given)."""
+    the marker (ray cast against the closed scene when `model`, `data` and `eye_m` are given): the first
+    candidate that is free and in sight, else the freest in sight (leaning over a counter).
+
+    Where the marker is in sight from none of them (furniture in front of it), the person steps back
+    (ANCHOR_VIEW_FALLBACKS: further, at any angle up to 50 deg); where it is in sight from none of
+    those either, SceneError: a first look that cannot find the anchor registers nothing."""
     T = anchor.T_world_anchor
     n = T[:2, 2] / max(np.linalg.norm(T[:2, 2]), 1e-9)
     along = np.array([-n[1], n[0]])
-    dist = rng.uniform(*ANCHOR_VIEW_DISTANCE_M, ANCHOR_VIEW_CANDIDATES)
-    angle = np.radians(rng.uniform(*ANCHOR_VIEW_ANGLE_DEG, ANCHOR_VIEW_CANDIDATES)) \
-        * rng.choice([-1.0, 1.0], ANCHOR_VIEW_CANDIDATES)
-    cands = T[:2, 3] + dist[:, None] * (np.cos(angle)[:, None] * n + np.sin(angle)[:, None] * along)
-    free = clearance.distance(cands)
-    if model is not None:
-        half = anchor_plate_half_side_m(anchor)
-        seen = np.array([marker_in_sight(model, data, T, half, np.r_[c, eye_m]) for c in cands])
-        free = np.where(seen, free, -np.inf)
-    ok = np.flatnonzero(free >= BODY_RADIUS_M)
-    return cands[int(ok[0])] if len(ok) else cands[int(np.argmax(free))]
+    for distances, angles in ((ANCHOR_VIEW_DISTANCE_M, ANCHOR_VIEW_ANGLE_DEG),) + ANCHOR_VIEW_FALLBACKS:
+        dist = rng.uniform(*distances, ANCHOR_VIEW_CANDIDATES)
+        angle = np.radians(rng.uniform(*angles, ANCHOR_VIEW_CANDIDATES)) \
+            * rng.choice([-1.0, 1.0], ANCHOR_VIEW_CANDIDATES)
+        cands = T[:2, 3] + dist[:, None] * (np.cos(angle)[:, None] * n + np.sin(angle)[:, None] * along)
+        free = clearance.distance(cands)
+        if model is not None:
+            half = anchor_plate_half_side_m(anchor)
+            seen = np.array([marker_in_sight(model, data, T, half, np.r_[c, eye_m]) for c in cands])
+            if not seen.any():
+                continue
+            free = np.where(seen, free, -np.inf)
+        ok = np.flatnonzero(free >= BODY_RADIUS_M)
+        return cands[int(ok[0])] if len(ok) else cands[int(np.argmax(free))]
+    raise SceneError(f"the anchor marker at {np.round(T[:3, 3], 2).tolist()} is in sight from no spot within "
+                     f"{ANCHOR_VIEW_FALLBACKS[-1][0][1]} m in front of it")
 
 
 def _walk_path(a: np.ndarray, b: np.ndarray, clearance: _Clearance, n_a: np.ndarray, n_b: np.ndarray) -> np.ndarray:
