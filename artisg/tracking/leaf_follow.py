@@ -24,10 +24,13 @@ hinge's offset from the axis. Per frame:
 
 The leaf angle is referred to the tip by the last measured frames, where both are known (where
 the leaf is not seen in them, the tip is taken to lie on its line); the angle found later then
-turns the last measured tip pose about the axis. A frame where too few
-points lie on a line (MIN_LEAF_POINTS) is left out, and the wedge widens with the time since the
-leaf was last found (LEAF_WEDGE_GROWTH_DEG_S); the follow ends when nothing has been found for
-MAX_GAP_S.
+turns the last measured tip pose about the axis. A frame where too few points lie on a line
+(MIN_LEAF_POINTS) is left out, and the wedge widens with the time since the leaf was last found
+(LEAF_WEDGE_GROWTH_DEG_S); the follow ends when nothing has been found for MAX_GAP_S.
+
+An axis fitted to a short arc has a good direction and a poor radius; the leaf's lines, which all
+pass near the true hinge line, then miss it by centimetres, and the axis is re-placed where they
+meet (follow_leaf). Only depth images and the track are read: no scene or ground truth.
 """
 
 from __future__ import annotations

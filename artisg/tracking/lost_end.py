@@ -11,7 +11,10 @@ velocity time constant tau:
     s(t) = s_last + v_last * tau * (1 - exp(-(t - t_last) / tau))
 
 and every predicted pose is the last measured one moved by that joint motion (rotation about
-the axis line, or translation along it), orientation included. Predicted frames keep quality 0
+the axis line, or translation along it), orientation included. On a revolute joint the motion
+is measured instead where the door leaf is found in the depth images (`complete_lost_end`'s
+`follow`: artisg.tracking.leaf_follow); between those frames it is interpolated, after them it
+continues at their last rate, decaying the same way. Predicted frames keep quality 0
 and their "predicted" status: they are a model's guess, never evidence for the joint.
 """
 

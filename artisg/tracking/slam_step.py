@@ -55,9 +55,10 @@ MAD_TO_STD = 1.4826
 SECOND_DIFFERENCE_VAR = 6.0
 
 # Checking camera-track steps against the images' own frame-to-frame motion (find_camera_steps with
-# `odometry`). A camera-track gap this significant (chi2(3) quantile 1 - 1e-3) is a candidate:
-# every one of the fault set's 20 two-centimetre jumps gave 21 or more.
-CANDIDATE_CHI2_3DOF = 16.27
+# `odometry`). A camera-track gap this significant (chi2(3) quantile 1 - 1e-2) is a candidate. The first 20
+# fault jumps of Table III gave 21 or more; of 20 more, two gave 11.7 and 16.1 (missed at the 1 - 1e-3
+# quantile, 16.27, with which this was first set). The images' judgement, not this, keeps false steps out.
+CANDIDATE_CHI2_3DOF = 11.34
 # The images' residuals are scaled by their spread over this many frame pairs across the grasp ...
 SCALE_PAIRS = 40
 # ... of which at least this many must be measured.
