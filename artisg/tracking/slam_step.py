@@ -21,6 +21,10 @@ anyway; the camera's own SLAM track still shows it. There the test is two-sided 
 time over STEP_WINDOW_S (a head turning or swinging bends its track; a line would take that for a
 step), and a step is told from a head that starts or stops swinging by what jumps at the frame: a
 relocalisation moves the position and leaves the velocity continuous, a swing changes the velocity.
+That test misses a jump made while the head starts or stops a side-step; where the demonstration
+has depth, the camera's own frame-to-frame motion in its images (artisg.tracking.visual_odometry)
+is a second measurement of the jump, and it judges the camera track's candidates
+(find_camera_steps with `odometry`).
 """
 
 from __future__ import annotations
