@@ -54,6 +54,13 @@ class PinholeIntrinsics:
         z = depth_m.astype(np.float32)
         return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
 
+    def unproject(self, pixels: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3) [m] at pixels (N, 2) (x right, y down) with planar depth (N,) [m]:
+        the inverse of `project`."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        z = np.asarray(depth_m, dtype=float).reshape(-1)
+        return np.stack([(px[:, 0] - self.cx) / self.fx * z, (px[:, 1] - self.cy) / self.fy * z, z], axis=1)
+
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) of points (N, 3) [m] given in the OpenCV camera frame (z > 0)."""
         P = np.asarray(points_cam, dtype=float).reshape(-1, 3)

@@ -12,7 +12,8 @@ from artisg.transforms import make_transform
 from robots.camera import PinholeIntrinsics
 
 W, H = 640, 480
-K = PinholeIntrinsics(W, H, 433.0, 433.0, (W - 1) / 2, (H - 1) / 2).K
+CAMERA = PinholeIntrinsics(W, H, 433.0, 433.0, (W - 1) / 2, (H - 1) / 2)
+K = CAMERA.K
 AXIS_P = np.array([0.0, 0.0, 0.1])  # hinge line along world x, 10 cm above the floor [m]
 AXIS_U = np.array([1.0, 0.0, 0.0])
 LEAF_HALF_WIDTH_M = 0.3
@@ -95,7 +96,7 @@ def _scene(rng):
 def test_leaf_is_followed_through_the_lost_end():
     frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(0))
     rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
-    leaf = follow_leaf(frames, K, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=rate)
+    leaf = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=rate)
     found = np.isfinite(leaf.turn_rad)
     assert found[lost].mean() > 0.9
     # The leaf turns from +z towards -y: about +x that is a positive angle, and the tip turns with it.
@@ -110,7 +111,7 @@ def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
     rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
     # An axis fitted to a 6 deg arc: right direction, 12 cm too high (along the leaf: its radius is off).
     wrong = AXIS_P + np.array([0.0, 0.0, 0.12])
-    leaf = follow_leaf(frames, K, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate)
+    leaf = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate)
     assert leaf.axis_point is not None
     r = leaf.axis_point - AXIS_P
     assert np.linalg.norm(r - (r @ AXIS_U) * AXIS_U) < AXIS_TOL_M
@@ -123,5 +124,5 @@ def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
 def test_nothing_is_followed_without_a_leaf_in_view():
     frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(2))
     empty = [type(f)(np.full_like(f.depth_m(), np.nan)) for f in frames]
-    leaf = follow_leaf(empty, K, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=1.0)
+    leaf = follow_leaf(empty, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=1.0)
     assert not np.isfinite(leaf.turn_rad).any() and leaf.axis_point is None

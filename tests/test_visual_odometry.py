@@ -12,7 +12,7 @@ import mujoco
 
 from artisg.tracking.visual_odometry import odometry_residuals, relative_motion
 from artisg.transforms import make_transform, quat_wxyz_from_xyzw
-from robots.camera import R_MJCAM_CV, intrinsics_from_mujoco
+from robots.camera import R_MJCAM_CV, PinholeIntrinsics, intrinsics_from_mujoco
 
 WIDTH, HEIGHT = 640, 480
 MOTION_TOL_M = 0.003  # measured camera motion vs the true one (measured: under 1 mm)
@@ -82,7 +82,7 @@ def _poses():
 def test_motion_is_measured_where_the_prior_is_off():
     model, data = _room()
     renderer = mujoco.Renderer(model, HEIGHT, WIDTH)
-    K = intrinsics_from_mujoco(model, "cam", WIDTH, HEIGHT).K
+    camera = intrinsics_from_mujoco(model, "cam", WIDTH, HEIGHT)
     T0, T1, _ = _poses()
     _, g0, d0 = _render(model, data, renderer, T0)
     _, g1, _ = _render(model, data, renderer, T1)
@@ -90,7 +90,7 @@ def test_motion_is_measured_where_the_prior_is_off():
     T_true = np.linalg.inv(T0) @ T1
     prior = T_true.copy()
     prior[:3, 3] += [0.02, -0.015, 0.01]  # SLAM 2.7 cm off
-    motion = relative_motion(g0, d0, g1, K, prior)
+    motion = relative_motion(g0, d0, g1, camera, prior)
     assert motion is not None and motion.n_inliers > 50
     assert np.linalg.norm(motion.T_cam0_cam1[:3, 3] - T_true[:3, 3]) < MOTION_TOL_M
     dR = motion.T_cam0_cam1[:3, :3].T @ T_true[:3, :3]
@@ -100,18 +100,18 @@ def test_motion_is_measured_where_the_prior_is_off():
 def test_slam_jump_shows_in_the_residual_and_nowhere_else():
     model, data = _room()
     renderer = mujoco.Renderer(model, HEIGHT, WIDTH)
-    K = intrinsics_from_mujoco(model, "cam", WIDTH, HEIGHT).K
+    camera = intrinsics_from_mujoco(model, "cam", WIDTH, HEIGHT)
     poses = _poses()
     frames = [_Frame(*(lambda r: (r[0], r[2]))(_render(model, data, renderer, T))) for T in poses]
     renderer.close()
     T_slam = np.array(poses)
     T_slam[2:, :3, 3] += JUMP  # relocalisation at frame 2
-    r = odometry_residuals(frames, K, T_slam, np.array([1, 2]))
+    r = odometry_residuals(frames, camera, T_slam, np.array([1, 2]))
     assert np.linalg.norm(r[0]) < JUMP_TOL_M  # frames 0 -> 1: SLAM and images agree
     assert np.linalg.norm(r[1] + JUMP) < JUMP_TOL_M  # frames 1 -> 2: the images did not jump
 
 
 def test_blank_images_give_no_motion():
-    K = np.array([[400.0, 0, 319.5], [0, 400.0, 239.5], [0, 0, 1]])
+    camera = PinholeIntrinsics(WIDTH, HEIGHT, 400.0, 400.0, 319.5, 239.5)
     grey = np.full((HEIGHT, WIDTH), 128, np.uint8)
-    assert relative_motion(grey, np.ones((HEIGHT, WIDTH), np.float32), grey, K, np.eye(4)) is None
+    assert relative_motion(grey, np.ones((HEIGHT, WIDTH), np.float32), grey, camera, np.eye(4)) is None

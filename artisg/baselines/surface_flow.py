@@ -33,6 +33,7 @@ from scipy.spatial.transform import Rotation
 from artisg.articulation import estimate_articulation
 from artisg.articulation.estimator import ArticulationEstimate, EstimatorOptions
 from artisg.errors import ArtisgError, InputError
+from artisg.transforms import transform_points
 
 # Lucas-Kanade window [px] and pyramid levels.
 LK_WIN_PX = 21
@@ -111,8 +112,7 @@ def _lift(px: np.ndarray, depth: np.ndarray, T_world_cam: np.ndarray, K) -> np.n
     zc[~(np.all(np.isfinite(patch), axis=1) & (span <= DEPTH_EDGE_M))] = np.nan
     z[ok] = zc
     ok &= np.isfinite(z) & (z > 0)
-    pc = np.stack([(px[ok, 0] - K.cx) / K.fx * z[ok], (px[ok, 1] - K.cy) / K.fy * z[ok], z[ok]], axis=1)
-    out[ok] = pc @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+    out[ok] = transform_points(T_world_cam, K.unproject(px[ok], z[ok]))
     return out
 
 

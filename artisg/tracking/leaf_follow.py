@@ -40,6 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from artisg.transforms import transform_points
+from robots.camera import PinholeIntrinsics
+
 PIXEL_STRIDE = 4  # depth pixels used: every 4th row and column (160 x 120 at 640 x 480)
 LEAF_HALF_WIDTH_M = 0.2  # leaf points lie within this of the tip along the axis [m]
 LEAF_MIN_RADIUS_FRACTION = 0.35  # ... from this fraction of the tip's distance to the axis ...
@@ -95,14 +98,12 @@ class _AxisFrame:
         return float(math.atan2(c[0, 1], c[0, 0]))
 
 
-def _world_points(depth_m: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+def _world_points(depth_m: np.ndarray, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray) -> np.ndarray:
     """World points (n, 3) [m] of the depth pixels on the PIXEL_STRIDE grid that have a reading."""
     z = depth_m[::PIXEL_STRIDE, ::PIXEL_STRIDE].astype(float)
     v, u = np.mgrid[0:depth_m.shape[0]:PIXEL_STRIDE, 0:depth_m.shape[1]:PIXEL_STRIDE]
     ok = np.isfinite(z) & (z > 0)
-    z, u, v = z[ok], u[ok], v[ok]
-    X = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
-    return X @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+    return transform_points(T_world_cam, intrinsics.unproject(np.column_stack([u[ok], v[ok]]), z[ok]))
 
 
 def _wrap(angle: np.ndarray | float):
@@ -163,10 +164,11 @@ def _distance(line: tuple[float, np.ndarray], q: np.ndarray) -> float:
     return abs(float((c - q) @ np.array([-math.sin(angle), math.cos(angle)])))
 
 
-def _follow_pass(frames, K, T_world_cam, t, m, lost, tips_world, point, direction, rate_rad_s: float,
+def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: float,
                  seed: int, wedge_deg: float) -> tuple[np.ndarray, dict[int, tuple[float, np.ndarray]]]:
-    """One follow of the leaf about the axis (point, direction): (turn (N,) [rad], NaN where not found;
-    the leaf line found per frame, in this axis's cross-section)."""
+    """One follow of the leaf about the axis (point, direction), `points(k)` giving frame k's world
+    points (n, 3) [m]: (turn (N,) [rad], NaN where not found; the leaf line found per frame, in this
+    axis's cross-section)."""
     rng = np.random.default_rng(seed)
     n = len(t)
     turn = np.full(n, np.nan)
@@ -177,7 +179,7 @@ def _follow_pass(frames, K, T_world_cam, t, m, lost, tips_world, point, directio
     r_hi = frame.radius + LEAF_RADIUS_MARGIN_M
 
     def cut(k: int) -> np.ndarray:
-        a, c = frame.coordinates(_world_points(frames[k].depth_m(), K, T_world_cam[k]))
+        a, c = frame.coordinates(points(k))
         rho = np.hypot(c[:, 0], c[:, 1])
         keep = (np.abs(a - frame.a_tip) < LEAF_HALF_WIDTH_M) & (rho > r_lo) & (rho < r_hi)
         return c[keep]
@@ -249,14 +251,14 @@ class LeafFollow:
     axis_point: np.ndarray | None
 
 
-def follow_leaf(frames, K: np.ndarray, T_world_cam: np.ndarray, t: np.ndarray, measured: np.ndarray,
-                lost: np.ndarray, tips_world: np.ndarray, point: np.ndarray, direction: np.ndarray,
+def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, t: np.ndarray,
+                measured: np.ndarray, lost: np.ndarray, tips_world: np.ndarray, point: np.ndarray, direction: np.ndarray,
                 rate_rad_s: float = 0.0, seed: int = 0) -> LeafFollow:
     """The door leaf in each lost frame's depth image, and so the tip's turn about the axis.
 
     Args:
         frames: the demonstration's frames (each with .depth_m()).
-        K: 3x3 intrinsics [px].
+        intrinsics: the camera's pinhole intrinsics [px].
         T_world_cam: registered camera poses (N, 4, 4) [m].
         t: timestamps (N,) [s].
         measured: bool (N,), grasped frames with a sphere measurement.
@@ -279,9 +281,15 @@ def follow_leaf(frames, K: np.ndarray, T_world_cam: np.ndarray, t: np.ndarray, m
     if len(m) == 0 or not np.any(lost):
         return LeafFollow(np.full(n, np.nan), None)
 
+    lifted: dict[int, np.ndarray] = {}  # both passes cut the same frames: decode and lift each depth image once
+
+    def points(k: int) -> np.ndarray:
+        if k not in lifted:
+            lifted[k] = _world_points(frames[k].depth_m(), intrinsics, T_world_cam[k])
+        return lifted[k]
+
     def follow(about: np.ndarray, wedge_deg: float):
-        return _follow_pass(frames, K, T_world_cam, t, m, lost, tips_world, about, direction, rate_rad_s, seed,
-                            wedge_deg)
+        return _follow_pass(points, t, m, lost, tips_world, about, direction, rate_rad_s, seed, wedge_deg)
 
     _, lines = follow(np.asarray(point, float), FIRST_PASS_WEDGE_DEG)
     axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))

@@ -95,14 +95,16 @@ def lost_amounts(t: np.ndarray, k_last: int, lost: np.ndarray, rate: float, tau_
 
 def predicted_end(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, lost: np.ndarray,
                   estimate, tau_s: float, followed: np.ndarray | None = None,
-                  axis_point: np.ndarray | None = None) -> np.ndarray:
+                  axis_point: np.ndarray | None = None, rate: float | None = None) -> np.ndarray:
     """Poses T_world_tip (N, 4, 4) with the `lost` frames (bool (N,), all after the last `measured` one)
     moved along the joint `estimate` (an artisg.articulation.ArticulationEstimate of the measured
     span) from the last measured pose by `lost_amounts`; other rows unchanged. `axis_point` (3,) [m]
-    moves a revolute axis (same direction) for that motion, e.g. to where a followed door leaf turns."""
+    moves a revolute axis (same direction) for that motion, e.g. to where a followed door leaf turns;
+    `rate` is `last_rate` when the caller has it already."""
     out = np.array(T_world_tip, dtype=float)
     k_last = int(np.flatnonzero(measured)[-1])
-    rate = last_rate(t, out, measured, estimate)
+    if rate is None:
+        rate = last_rate(t, out, measured, estimate)
     amounts = lost_amounts(t, k_last, lost, rate, tau_s, followed)
     point = estimate.axis_point if axis_point is None else np.asarray(axis_point, float)
     for k in np.flatnonzero(lost):
@@ -142,8 +144,9 @@ def complete_lost_end(t, T_world_tip, grasped, measured, evidence, tau_s: float,
         return np.asarray(T_world_tip, float), False
     m = np.asarray(grasped, bool) & np.asarray(measured, bool)
     t = np.asarray(t, float)
+    rate = last_rate(t, T_world_tip, m, est)
     followed, axis_point = None, None
     if follow is not None and est.type == "revolute":
-        leaf = follow(est, m, lost, last_rate(t, T_world_tip, m, est))
+        leaf = follow(est, m, lost, rate)
         followed, axis_point = leaf.turn_rad, leaf.axis_point
-    return predicted_end(t, T_world_tip, m, lost, est, tau_s, followed, axis_point), True
+    return predicted_end(t, T_world_tip, m, lost, est, tau_s, followed, axis_point, rate), True

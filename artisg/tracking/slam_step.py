@@ -120,21 +120,17 @@ def white_noise_var(p: np.ndarray) -> np.ndarray:
     return (MAD_TO_STD * mad) ** 2 / SECOND_DIFFERENCE_VAR
 
 
-def _camera_gaps(t: np.ndarray, p: np.ndarray, frames: np.ndarray,
-                 apart: bool = False) -> list[tuple[int, np.ndarray, np.ndarray, float, float]]:
+def _camera_gaps(t: np.ndarray, p: np.ndarray,
+                 frames: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray, float, float]]:
     """For each frame k of `frames` with enough poses on both sides: (k, position gap d (3,) [m], its
-    variance per axis (3,) [m^2], its chi2, the velocity gap's chi2) of the two-sided quadratic fits.
-    The after side starts at k; with `apart` it starts at k + 1 and the before side ends at k - 2, so
-    the gap shares no frame with the pair (k - 1, k) the images measure."""
+    variance per axis (3,) [m^2], its chi2, the velocity gap's chi2) of the two-sided quadratic fits
+    (the before side ends before k, the after side starts at k). Frames within MIN_CAMERA_SIDE_FRAMES
+    of either end have no gap."""
     noise_var = white_noise_var(p) if len(p) >= 3 else np.zeros(3)
     out = []
     for k in frames:
-        if apart:
-            before = np.flatnonzero((t < t[k - 1]) & (t >= t[k] - STEP_WINDOW_S))
-            after = np.flatnonzero((t > t[k]) & (t <= t[k] + STEP_WINDOW_S))
-        else:
-            before = np.flatnonzero((t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
-            after = np.flatnonzero((t >= t[k]) & (t <= t[k] + STEP_WINDOW_S))
+        before = np.flatnonzero((t < t[k]) & (t >= t[k] - STEP_WINDOW_S))
+        after = np.flatnonzero((t >= t[k]) & (t <= t[k] + STEP_WINDOW_S))
         if len(before) < MIN_CAMERA_SIDE_FRAMES or len(after) < MIN_CAMERA_SIDE_FRAMES:
             continue
         xb, vb, s2b, cxb, cvb = _quadratic_at(t[before], p[before], t[k])
@@ -187,10 +183,14 @@ def scored_camera_candidates(t: np.ndarray, p_slam_cam: np.ndarray, search: np.n
     exposed for calibrating its thresholds."""
     t = np.asarray(t, float)
     p = np.asarray(p_slam_cam, float)
-    n = len(t)
-    frames = np.arange(n) if search is None else np.flatnonzero(np.asarray(search, bool))
+    frames = np.arange(len(t)) if search is None else np.flatnonzero(np.asarray(search, bool))
+    return _score_candidates(_camera_gaps(t, p, frames), frames, len(t), odometry)
+
+
+def _score_candidates(gaps, frames: np.ndarray, n: int, odometry) -> list[tuple[int, np.ndarray, float, float]]:
+    """scored_camera_candidates on the gaps (`_camera_gaps`) of the searched `frames` of an n-frame track."""
     inside = frames[(frames >= 2) & (frames + 1 < n)]
-    gaps = [g for g in _camera_gaps(t, p, inside) if np.linalg.norm(g[1]) > MIN_STEP_M and g[3] > CANDIDATE_CHI2_3DOF]
+    gaps = [g for g in gaps if np.linalg.norm(g[1]) > MIN_STEP_M and g[3] > CANDIDATE_CHI2_3DOF]
     if not gaps:
         return []
     sample = inside[np.unique(np.linspace(0, len(inside) - 1, min(SCALE_PAIRS, len(inside))).astype(int))]
@@ -256,16 +256,17 @@ def find_camera_steps(t: np.ndarray, p_slam_cam: np.ndarray, search: np.ndarray 
     t = np.asarray(t, float)
     p = np.asarray(p_slam_cam, float)
     frames = np.arange(len(t)) if search is None else np.flatnonzero(np.asarray(search, bool))
+    gaps = _camera_gaps(t, p, frames)  # both tests read the same two-sided fits
     found: list[SlamStep] = []
     judged: set[int] = set()
     if odometry is not None:
-        for k, J, chi2, disagreement in scored_camera_candidates(t, p, search, odometry):
+        for k, J, chi2, disagreement in _score_candidates(gaps, frames, len(t), odometry):
             if np.isinf(disagreement):
                 continue  # a glitch, or a neighbour the images got wrong: the camera track decides
             judged.add(k)
             if disagreement < CONSISTENT_CHI2_3DOF and np.linalg.norm(J) > MIN_STEP_M and chi2 > STEP_CHI2_JOINT:
                 found.append(SlamStep(k, J, chi2))
-    for k, d, _, chi2, chi2_velocity in _camera_gaps(t, p, frames):
+    for k, d, _, chi2, chi2_velocity in gaps:
         if k in judged or np.linalg.norm(d) <= MIN_STEP_M:
             continue
         if chi2 > STEP_CHI2_3DOF and chi2 > chi2_velocity:

@@ -221,7 +221,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         odometry = None
         if opts.check_odometry:
             def odometry(ks):
-                return odometry_residuals(demo.frames, demo.intrinsics.K, T_slam_cam, ks)
+                return odometry_residuals(demo.frames, demo.intrinsics, T_slam_cam, ks)
         camera_steps = [replace(s, offset_m=R_world_slam @ s.offset_m) for s in find_camera_steps(
             t, T_slam_cam[:, :3, 3], np.asarray(demo.grasped, dtype=bool), odometry=odometry)]
         T_world_cam = undo_slam_steps(T_world_cam, camera_steps)
@@ -274,7 +274,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
             T_world_cam_final = undo_slam_steps(T_world_cam, steps)  # the sphere track's steps are the camera's
 
             def follow(est, measured, lost, rate):
-                return follow_leaf(demo.frames, demo.intrinsics.K, T_world_cam_final, t, measured, lost,
+                return follow_leaf(demo.frames, demo.intrinsics, T_world_cam_final, t, measured, lost,
                                    T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate)
         result = _complete_lost_end(result, T_world_tip, opts, follow)
     return result

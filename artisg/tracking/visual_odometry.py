@@ -31,6 +31,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from artisg.transforms import transform_points
+from robots.camera import PinholeIntrinsics
+
 MAX_CORNERS = 600
 CORNER_QUALITY = 0.002  # cv2.goodFeaturesToTrack qualityLevel: low, so wood grain and plaster count
 CORNER_MIN_DISTANCE_PX = 6.0
@@ -58,18 +61,14 @@ class FrameMotion:
     rms_px: float
 
 
-def _project(K: np.ndarray, X: np.ndarray) -> np.ndarray:
-    return np.column_stack([K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2], K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]])
-
-
-def relative_motion(gray0: np.ndarray, depth0_m: np.ndarray, gray1: np.ndarray, K: np.ndarray,
-                    T_cam0_cam1_prior: np.ndarray) -> FrameMotion | None:
+def relative_motion(gray0: np.ndarray, depth0_m: np.ndarray, gray1: np.ndarray,
+                    intrinsics: PinholeIntrinsics, T_cam0_cam1_prior: np.ndarray) -> FrameMotion | None:
     """The camera's motion from frame 0 to frame 1 measured from the images.
 
     Args:
         gray0, gray1: (H, W) uint8 grey images of the two frames.
         depth0_m: (H, W) planar depth of frame 0 [m], NaN where none.
-        K: 3x3 intrinsic matrix [px].
+        intrinsics: the camera's pinhole intrinsics [px].
         T_cam0_cam1_prior: the motion SLAM reports (4x4) [m]; only where the flow search starts.
 
     Returns the motion, or None where too few corners agree (a blank wall, no depth).
@@ -84,14 +83,13 @@ def relative_motion(gray0: np.ndarray, depth0_m: np.ndarray, gray1: np.ndarray, 
     corners, z = corners[has], z[has]
     if len(z) < MIN_INLIERS:
         return None
-    X0 = np.column_stack([(corners[:, 0, 0] - K[0, 2]) / K[0, 0] * z, (corners[:, 0, 1] - K[1, 2]) / K[1, 1] * z, z])
-    T_10 = np.linalg.inv(T_cam0_cam1_prior)
-    X1 = X0 @ T_10[:3, :3].T + T_10[:3, 3]
+    X0 = intrinsics.unproject(corners[:, 0], z)
+    X1 = transform_points(np.linalg.inv(T_cam0_cam1_prior), X0)
     front = X1[:, 2] > MIN_DEPTH_M
     corners, X0, X1 = corners[front], X0[front], X1[front]
     if len(X0) < MIN_INLIERS:
         return None
-    start = _project(K, X1).astype(np.float32).reshape(-1, 1, 2)
+    start = intrinsics.project(X1).astype(np.float32).reshape(-1, 1, 2)
     lk = dict(winSize=(LK_WINDOW_PX, LK_WINDOW_PX), maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
     p1, ok1, _ = cv2.calcOpticalFlowPyrLK(gray0, gray1, corners, start, **lk)
     back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray1, gray0, p1, corners.copy(), **lk)
@@ -99,6 +97,7 @@ def relative_motion(gray0: np.ndarray, depth0_m: np.ndarray, gray1: np.ndarray, 
     X0, uv1 = X0[ok], p1[ok, 0].astype(float)
     if len(X0) < MIN_INLIERS:
         return None
+    K = intrinsics.K
     found, rvec, tvec, inliers = cv2.solvePnPRansac(X0, uv1, K, None, reprojectionError=RANSAC_REPROJ_PX,
                                                     iterationsCount=RANSAC_ITERATIONS, flags=cv2.SOLVEPNP_EPNP)
     if not found or inliers is None or len(inliers) < MIN_INLIERS:
@@ -113,12 +112,13 @@ def relative_motion(gray0: np.ndarray, depth0_m: np.ndarray, gray1: np.ndarray, 
     return FrameMotion(np.linalg.inv(T_10), int(len(inl)), rms)
 
 
-def odometry_residuals(frames, K: np.ndarray, T_slam_cam: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+def odometry_residuals(frames, intrinsics: PinholeIntrinsics, T_slam_cam: np.ndarray,
+                       pairs: np.ndarray) -> np.ndarray:
     """Where the images put each camera, less where SLAM puts it, relative to the frame before.
 
     Args:
         frames: the demonstration's frames (each with .color() RGB and .depth_m()).
-        K: 3x3 intrinsics [px].
+        intrinsics: the camera's pinhole intrinsics [px].
         T_slam_cam: SLAM camera poses (N, 4, 4) [m].
         pairs: frames k (K,), each measured against frame k-1.
 
@@ -142,7 +142,7 @@ def odometry_residuals(frames, K: np.ndarray, T_slam_cam: np.ndarray, pairs: np.
         g0, d0 = grey(k - 1, True)
         g1, _ = grey(k, False)
         T_slam = np.linalg.inv(T[k - 1]) @ T[k]
-        motion = relative_motion(g0, d0, g1, K, T_slam)
+        motion = relative_motion(g0, d0, g1, intrinsics, T_slam)
         if motion is not None:
             out[i] = T[k - 1][:3, :3] @ (motion.T_cam0_cam1[:3, 3] - T_slam[:3, 3])
     return out
