@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from artisg.tracking.leaf_follow import follow_leaf
+from artisg.tracking.leaf_follow import REPLACE_MAX_SWEPT_DEG, follow_leaf
 from artisg.transforms import make_transform
 from robots.camera import PinholeIntrinsics
 
@@ -119,6 +119,10 @@ def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
     assert found[lost].mean() > 0.8
     true_turn = angles - angles[N_MEASURED - 1]
     assert np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found])).max() < 1.5 * TURN_TOL_DEG
+    # An axis fitted to a long arc is trusted over the lines' meeting point (which a face's offset biases).
+    kept = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate,
+                       swept_rad=np.radians(REPLACE_MAX_SWEPT_DEG + 5.0))
+    assert kept.axis_point is None
 
 
 def test_nothing_is_followed_without_a_leaf_in_view():

@@ -178,6 +178,7 @@ def test_smoothed_track_holds_the_last_measured_pose_instead_of_extrapolating():
 
 
 def test_lost_end_is_predicted_along_the_joint_not_held_or_run_off_along_the_tangent():
+    from artisg.articulation import estimate_from_trajectory
     from artisg.memory.articulation import Trajectory
     from artisg.tracking.lost_end import complete_lost_end, joint_coordinate
 
@@ -192,8 +193,10 @@ def test_lost_end_is_predicted_along_the_joint_not_held_or_run_off_along_the_tan
     poses = np.concatenate([smo.T_world[:, :3, 3], Rotation.from_matrix(smo.T_world[:, :3, :3]).as_quat()], axis=1)
     evidence = Trajectory(t[~lost], poses[~lost], np.ones((~lost).sum()))
     grasped = np.ones(len(t), bool)
-    out, changed = complete_lost_end(t, smo.T_world, grasped, measured, evidence, tau_s=1.0)
-    assert changed and np.allclose(out[~lost], smo.T_world[~lost])
+    joint = estimate_from_trajectory(evidence)
+    end = complete_lost_end(t, smo.T_world, grasped, measured, joint, tau_s=1.0)
+    out = end.T_world_tip
+    assert end.n_predicted == lost.sum() and end.axis_point is None and np.allclose(out[~lost], smo.T_world[~lost])
     radius = np.linalg.norm(out[lost, :2, 3], axis=1)
     assert np.max(np.abs(radius - 0.3)) < LOST_END_ON_CIRCLE_TOL_M  # on the door's circle, not off on a tangent
     angle = joint_coordinate(out[:, :3, 3], "revolute", np.zeros(3), np.array([0.0, 0.0, 1.0]))
@@ -202,8 +205,8 @@ def test_lost_end_is_predicted_along_the_joint_not_held_or_run_off_along_the_tan
     assert np.max(_pos_err(out[lost], T[lost])) < LOST_END_GAIN * held  # nearer the truth than holding
     yaw = Rotation.from_matrix(out[lost, :3, :3]).as_rotvec()[:, 2]  # the hand turns with the door
     assert np.max(np.abs(yaw - angle[lost])) < np.radians(LOST_END_YAW_TOL_DEG)
-    none, changed = complete_lost_end(t, smo.T_world, np.zeros(len(t), bool), measured, evidence, tau_s=1.0)
-    assert not changed and np.allclose(none, smo.T_world)  # nothing grasped after the last measurement: unchanged
+    none = complete_lost_end(t, smo.T_world, np.zeros(len(t), bool), measured, joint, tau_s=1.0)
+    assert none.n_predicted == 0 and np.allclose(none.T_world_tip, smo.T_world)  # nothing grasped after the last measurement: unchanged
 
 
 def test_noisier_measurement_moves_the_estimate_less():

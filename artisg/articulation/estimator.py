@@ -34,8 +34,10 @@ RANGE_WINDOW = 5
 # How the model was chosen (ArticulationEstimate.selection). "orientation": the long-radius
 # guard fired, but the orientations turn with the travel (model_selection.turns_with_travel);
 # "positions": the BIC chose the rigid revolute motion, but it does not explain the
-# positions (model_selection.positions_refute_rigid).
-SELECTIONS = ("bic", "long_radius", "revolute_degenerate", "orientation", "positions")
+# positions (model_selection.positions_refute_rigid); "given": the caller named the type
+# (estimate_articulation's joint_type).
+SELECTIONS = ("bic", "long_radius", "revolute_degenerate", "orientation", "positions", "given")
+JOINT_TYPES = ("prismatic", "revolute")
 
 
 @dataclass(frozen=True)
@@ -147,14 +149,16 @@ class _Model:
         return inl if inl.any() else self.dist <= self.dist.min()
 
 
-def estimate_from_trajectory(trajectory: Trajectory, *,
-                             options: EstimatorOptions | None = None) -> ArticulationEstimate:
+def estimate_from_trajectory(trajectory: Trajectory, *, options: EstimatorOptions | None = None,
+                             joint_type: str | None = None) -> ArticulationEstimate:
     """estimate_articulation on a Trajectory's positions and orientations."""
-    return estimate_articulation(trajectory.positions, trajectory.poses[:, 3:7], options=options)
+    return estimate_articulation(trajectory.positions, trajectory.poses[:, 3:7], options=options,
+                                 joint_type=joint_type)
 
 
 def estimate_articulation(
-    positions: np.ndarray, quaternions: np.ndarray | None = None, *, options: EstimatorOptions | None = None
+    positions: np.ndarray, quaternions: np.ndarray | None = None, *, options: EstimatorOptions | None = None,
+    joint_type: str | None = None,
 ) -> ArticulationEstimate:
     """Estimate a prismatic or revolute joint from a tip track.
 
@@ -162,6 +166,10 @@ def estimate_articulation(
         positions: tip positions in the world frame, shape (N, 3) [m], N >= 3, time order.
         quaternions: tip orientations, shape (N, 4) xyzw (artisg.transforms order), or None.
         options: EstimatorOptions (defaults if None).
+        joint_type: None to choose the type (below); "prismatic" or "revolute" to fit that model
+            only, the type being known from elsewhere (selection "given"): e.g. the axis refitted to
+            a track's measured poses alone once the type is chosen on the track with its gaps
+            bridged (artisg.tracking.tracker).
 
     Both models are fitted robustly to the thinned track (EstimatorOptions.thin_fraction):
     from positions alone a line and a circle; with orientations a line with a constant
@@ -176,8 +184,11 @@ def estimate_articulation(
 
     Raises:
         InputError: wrong shapes, non-finite values, non-unit quaternions, fewer than 3
-            poses, or a track that does not move.
+            poses, a track that does not move, or an unknown joint_type.
+        DegenerateFitError: joint_type "revolute" and no circle can be fitted.
     """
+    if joint_type is not None and joint_type not in JOINT_TYPES:
+        raise InputError(f"unknown joint type {joint_type!r}; choose one of {', '.join(JOINT_TYPES)}")
     opts = options or EstimatorOptions()
     P, Q = _validated(positions, quaternions)
     if not opts.use_quaternions:
@@ -199,10 +210,16 @@ def estimate_articulation(
                                    loss=opts.loss)
             revolute, slip = _circle_model(rev_fit, P, keep, opts), rev_fit.slip
         except DegenerateFitError:
+            if joint_type == "revolute":
+                raise
             revolute = None
     prismatic = _prismatic_model(pris_fit, P, Q, keep, opts)
 
     scores = _bic_scores(prismatic, revolute, opts.min_sigma)
+    if joint_type is not None:
+        radius, swept = (float("inf"), 0.0) if revolute is None else (revolute.radius, revolute.swept)
+        return _finish(revolute if joint_type == "revolute" else prismatic, scores, "given", radius, swept, slip,
+                       Q is not None)
     if revolute is None:
         return _finish(prismatic, scores, "revolute_degenerate", float("inf"), 0.0, slip, Q is not None)
     chord = float(np.ptp((P[prismatic.inliers] - prismatic.point) @ prismatic.direction))

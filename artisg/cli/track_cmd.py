@@ -44,7 +44,6 @@ def _track(args) -> int:
     from artisg.cli.main import print_json
     from artisg.cli.run_record import finish_run, open_run
     from artisg.demo import load_demo
-    from artisg.errors import ArtisgError
     from artisg.recording.tracking import record_tracking
     from artisg.tracking import TrackOptions, track_demo
 
@@ -62,13 +61,9 @@ def _track(args) -> int:
     grasped = result.grasped_trajectory()
     if args.out:
         atomic_write_bytes(args.out, track_text(result.trajectory if args.all_frames else grasped).encode())
-    articulation, problem = None, None
-    try:
-        from artisg.articulation import estimate_from_trajectory
-
-        articulation = estimate_document(estimate_from_trajectory(result.evidence_trajectory()))
-    except ArtisgError as exc:  # a track that does not move is an outcome, not a failed command
-        problem = str(exc)
+    # A track that does not move is an outcome (joint_error), not a failed command.
+    articulation = None if result.joint is None else estimate_document(result.joint)
+    problem = result.joint_error
     record_tracking(recorder, demo, result, articulation=articulation)
     doc = {
         "n_frames": len(result.status),

@@ -157,10 +157,9 @@ def axis_errors(direction, point, true_direction, true_point, path_centroid) -> 
 
 def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: int) -> dict:
     """Track and estimate one demonstration with each method; per-method metrics (NaN where undefined)."""
-    from artisg.articulation import estimate_from_trajectory
     from artisg.baselines.surface_flow import estimate_from_surface_flow
     from artisg.demo import load_demo
-    from artisg.tracking import track_demo
+    from artisg.tracking import TrackingError, track_demo
     from artisg.tracking.pose_filter import STATUS_MEASURED
 
     truth = json.loads(Path(truth_path).read_text())
@@ -199,8 +198,9 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
             m["t_err_tracking_cm"] = 100 * float(np.sqrt(np.mean(np.sum((p_track - tip_true) ** 2, axis=1))))
             m["registration_at_element_cm"] = 100 * float(np.linalg.norm(T_fix[:3, :3] @ centroid + T_fix[:3, 3]
                                                                       - centroid))
-            est = estimate_from_trajectory(res.evidence_trajectory())
-            _fill_axis(m, est.type, est.axis_direction, est.axis_point, joint, centroid)
+            if res.joint is None:
+                raise TrackingError(res.joint_error)
+            _fill_axis(m, res.joint.type, res.joint.axis_direction, res.joint.axis_point, joint, centroid)
         except ArtisgError as exc:
             m["error"] = f"{type(exc).__name__}: {exc}"
         out["artisg"] = m

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from artisg.articulation import estimate_from_trajectory
 from artisg.demo import Demonstration
-from artisg.errors import ArtisgError, InputError
+from artisg.errors import InputError
 from artisg.memory.refine import DemonstrationEvidence
 from artisg.tracking import TrackOptions, track_demo
 
@@ -48,15 +47,8 @@ def evidence_from_demo(demo: Demonstration, *, name: str | None = None, options:
         raise InputError(f"{name or demo.root}: recorded with anchor registration; refining a graph with it needs "
                          "the graph's anchor pose (a graph whose scan located the anchor marker)")
     trajectory = result.grasped_trajectory()
-    try:
-        evidence_path = result.evidence_trajectory()
-    except ArtisgError:
-        evidence_path = trajectory
-    articulation, problem = None, None
-    try:
-        articulation = estimate_from_trajectory(evidence_path).to_articulation()
-    except ArtisgError as exc:
-        problem = str(exc)
+    articulation = None if result.joint is None else result.joint.to_articulation()
+    problem = result.joint_error
     evidence = DemonstrationEvidence(trajectory, articulation, name if name is not None else str(demo.root))
     return TrackedEvidence(evidence, len(result.status), result.count("measured"), problem)
 

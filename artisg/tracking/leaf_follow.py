@@ -63,6 +63,11 @@ MIN_AXIS_SPREAD_DEG = 15.0  # ... spread over at least this angle
 # The fitted axis is kept while the leaf's lines pass it this near (median) [m]: a face is a few centimetres
 # off the hinge line. Further, the axis is re-placed, and lines twice as far from the new one dropped.
 LINE_THROUGH_AXIS_M = 0.04
+# ... but only an axis fitted to an arc below this [deg] is re-placed. The lines meet off the hinge line by up
+# to the offset of the face seen (a face tangent to a circle about the hinge: 3.6 cm on a Table III
+# dishwasher whose fitted axis was 0.8 cm off), while the axes fitted to the 40 clean Table III arcs
+# (33-98 deg) were all within 1.4 cm; the 1 s hide leaves arcs of 7-18 deg, their axes 1-11 cm off.
+REPLACE_MAX_SWEPT_DEG = 25.0
 LEAF_MIN_SPAN_FRACTION = 0.3  # its inliers span at least this fraction of the radius band along it
 RATE_WINDOW_S = 0.2  # the leaf's rate is fitted over the angles found this recently [s]
 MAX_RATE_RAD_S = 3.0  # the leaf turns at most this fast [rad/s] (a person swinging a door: ~1-2)
@@ -253,7 +258,7 @@ class LeafFollow:
 
 def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, t: np.ndarray,
                 measured: np.ndarray, lost: np.ndarray, tips_world: np.ndarray, point: np.ndarray, direction: np.ndarray,
-                rate_rad_s: float = 0.0, seed: int = 0) -> LeafFollow:
+                rate_rad_s: float = 0.0, seed: int = 0, swept_rad: float = 0.0) -> LeafFollow:
     """The door leaf in each lost frame's depth image, and so the tip's turn about the axis.
 
     Args:
@@ -268,11 +273,13 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
         rate_rad_s: the tip's turn rate at the last measurement [rad/s]; the leaf is first looked for
             where it puts it, and later rates keep its sign (a door does not swing back on its own).
         seed: RANSAC's seed.
+        swept_rad: the arc [rad] the axis was fitted to; from REPLACE_MAX_SWEPT_DEG on, the axis is kept.
 
     The leaf's lines of all found frames pass near the true axis (a face is a few centimetres off
     the hinge line). Where they pass the fitted axis further than LINE_THROUGH_AXIS_M (median) and
-    there are MIN_AXIS_LINES or more, spread over MIN_AXIS_SPREAD_DEG, the fitted axis is off (a
-    short arc fixes the axis's direction well and its radius badly): it is re-placed at the lines'
+    there are MIN_AXIS_LINES or more, spread over MIN_AXIS_SPREAD_DEG, and the arc is short
+    (`swept_rad` below REPLACE_MAX_SWEPT_DEG), the fitted axis is off (a short arc fixes the
+    axis's direction well and its radius badly): it is re-placed at the lines'
     least-squares intersection, lines passing further than twice that from it are dropped, and the
     intersection is taken again. Angles are directions, so they do not depend on where the axis is.
     """
@@ -292,7 +299,9 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
         return _follow_pass(points, t, m, lost, tips_world, about, direction, rate_rad_s, seed, wedge_deg)
 
     _, lines = follow(np.asarray(point, float), FIRST_PASS_WEDGE_DEG)
-    axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))
+    axis_point = None
+    if math.degrees(abs(swept_rad)) < REPLACE_MAX_SWEPT_DEG:
+        axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))
     turn, _ = follow(np.asarray(point, float) if axis_point is None else axis_point, LEAF_WEDGE_DEG)
     return LeafFollow(turn, axis_point)
 

@@ -20,10 +20,10 @@ and their "predicted" status: they are a model's guess, never evidence for the j
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial.transform import Rotation
-
-from artisg.errors import ArtisgError
 
 RATE_WINDOW_S = 0.3  # the joint's last rate is fitted over this much of the measured end [s]
 MIN_RATE_SAMPLES = 3
@@ -123,30 +123,40 @@ def lost_end_frames(grasped: np.ndarray, measured: np.ndarray) -> np.ndarray:
     return out
 
 
-def complete_lost_end(t, T_world_tip, grasped, measured, evidence, tau_s: float,
-                      follow=None) -> tuple[np.ndarray, bool]:
-    """T_world_tip (N, 4, 4) with the grasped frames after the last measurement predicted on the joint that
-    `evidence` (the measured-span Trajectory) shows; (poses, whether any frame was predicted). Without a
-    lost end, or when no joint can be fitted to the evidence, the poses come back unchanged.
+@dataclass(frozen=True)
+class LostEnd:
+    """What complete_lost_end did.
+
+    Attributes:
+        T_world_tip: (N, 4, 4) the poses, the lost end's frames predicted on the joint.
+        n_predicted: lost frames predicted (0: no lost end, the poses are the input's).
+        axis_point: (3,) [m] where the followed door leaf turns about (artisg.tracking.leaf_follow), when
+            it re-placed the fitted axis (same direction); None otherwise.
+    """
+
+    T_world_tip: np.ndarray
+    n_predicted: int
+    axis_point: np.ndarray | None = None
+
+
+def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float, follow=None) -> LostEnd:
+    """The grasped frames after the last measurement predicted on the joint `estimate` (an
+    artisg.articulation.ArticulationEstimate of the measured span) from the last measured pose.
+    Without a lost end the poses come back unchanged.
 
     `follow`, optional: callable (estimate, measured (N,) bool, lost (N,) bool, rate) -> an object with
     `turn_rad` ((N,) the motion since the last measurement, measured at some lost frames, NaN
     elsewhere) and `axis_point` ((3,) where that motion turns about, or None): revolute joints only,
     the door leaf in depth (artisg.tracking.leaf_follow.follow_leaf)."""
-    from artisg.articulation import estimate_from_trajectory
-
     lost = lost_end_frames(grasped, measured)
     if not lost.any():
-        return np.asarray(T_world_tip, float), False
-    try:
-        est = estimate_from_trajectory(evidence)
-    except ArtisgError:
-        return np.asarray(T_world_tip, float), False
+        return LostEnd(np.asarray(T_world_tip, float), 0)
     m = np.asarray(grasped, bool) & np.asarray(measured, bool)
     t = np.asarray(t, float)
-    rate = last_rate(t, T_world_tip, m, est)
+    rate = last_rate(t, T_world_tip, m, estimate)
     followed, axis_point = None, None
-    if follow is not None and est.type == "revolute":
-        leaf = follow(est, m, lost, rate)
+    if follow is not None and estimate.type == "revolute":
+        leaf = follow(estimate, m, lost, rate)
         followed, axis_point = leaf.turn_rad, leaf.axis_point
-    return predicted_end(t, T_world_tip, m, lost, est, tau_s, followed, axis_point, rate), True
+    T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate)
+    return LostEnd(T, int(lost.sum()), None if axis_point is None else np.asarray(axis_point, float))

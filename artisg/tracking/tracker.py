@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from artisg.articulation import ArticulationEstimate, estimate_from_trajectory
 from artisg.errors import ArtisgError, InputError
 from artisg.memory.articulation import Trajectory
 from artisg.progress import progress as progress_bar
@@ -19,6 +20,7 @@ from artisg.tracking.pose_filter import (
     continuous_quaternions,
     filter_poses,
 )
+from artisg.tracking.gap_fill import fill_gaps
 from artisg.tracking.leaf_follow import follow_leaf
 from artisg.tracking.lost_end import complete_lost_end
 from artisg.tracking.slam_step import SlamStep, filter_undoing_steps, find_camera_steps, undo_slam_steps
@@ -47,6 +49,9 @@ class TrackOptions:
         filter: the Kalman filter's noise model and gate.
         disambiguate: choose each one-marker frame's pose between its two planar solutions by the
             track of the multi-marker frames (two filter passes).
+        fill_gaps: with `smooth`, bridge each gap of the grasp's measurements of at least
+            artisg.tracking.gap_fill.MIN_GAP_S on the joint (artisg.tracking.gap_fill) instead of by
+            the smoother's constant-velocity curve, which cuts a door's arc; the frames stay "predicted".
         complete_lost_end: with `smooth`, predict the grasped frames after the last measurement
             along the joint the measured part shows (artisg.tracking.lost_end), instead of holding
             the last pose; they stay "predicted" with quality 0.
@@ -69,6 +74,7 @@ class TrackOptions:
     min_markers: int = 1
     filter: PoseFilterParams = field(default_factory=PoseFilterParams)
     disambiguate: bool = True
+    fill_gaps: bool = True
     complete_lost_end: bool = True
     undo_slam_steps: bool = True
     check_odometry: bool = True
@@ -102,6 +108,9 @@ class TrackResult:
         slam_steps: the SLAM relocalisations found and taken off the measurements (and so off
             `raw_poses`) before the final filter pass, earliest first; offsets in the world frame
             the trajectory is in (the camera track's first, then the sphere track's).
+        joint: the element's joint estimated from the track (estimate_joint), in the trajectory's
+            frame; None where none could be estimated (`joint_error` says why).
+        joint_error: why `joint` is None, else None.
     """
 
     trajectory: Trajectory
@@ -114,6 +123,8 @@ class TrackResult:
     registration: Registration
     detected_corners_px: tuple[np.ndarray, ...] | None = None
     slam_steps: tuple[SlamStep, ...] = ()
+    joint: ArticulationEstimate | None = None
+    joint_error: str | None = None
 
     @property
     def frame(self) -> str:
@@ -140,6 +151,16 @@ class TrackResult:
         keep = self.grasped.copy()
         keep[: measured[0]] = False
         keep[measured[-1] + 1:] = False
+        tr = self.trajectory
+        return Trajectory(tr.t[keep], tr.poses[keep], tr.quality[keep])
+
+    def measured_trajectory(self) -> Trajectory:
+        """The grasped frames with a measurement (status "measured"), nothing bridged or predicted.
+
+        Raises TrackingError with fewer than 3 such frames."""
+        keep = self.grasped & (self.status == STATUS_MEASURED)
+        if keep.sum() < 3:
+            raise TrackingError(f"{int(keep.sum())} measured grasped frame(s): estimating a joint needs at least 3")
         tr = self.trajectory
         return Trajectory(tr.t[keep], tr.poses[keep], tr.quality[keep])
 
@@ -268,31 +289,52 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     result = TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
                          np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px),
                          tuple(camera_steps) + tuple(steps))
-    if opts.smooth and opts.complete_lost_end:
+    joint, problem = estimate_joint(result)
+    if joint is None or not opts.smooth:
+        return replace(result, joint=joint, joint_error=problem)
+    measured = result.grasped & (result.status == STATUS_MEASURED)
+    T_final = T_world_tip
+    if opts.fill_gaps:
+        T_final, _ = fill_gaps(t, T_final, measured, joint)
+    if opts.complete_lost_end:
         follow = None
         if opts.follow_leaf:
             T_world_cam_final = undo_slam_steps(T_world_cam, steps)  # the sphere track's steps are the camera's
 
             def follow(est, measured, lost, rate):
                 return follow_leaf(demo.frames, demo.intrinsics, T_world_cam_final, t, measured, lost,
-                                   T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate)
-        result = _complete_lost_end(result, T_world_tip, opts, follow)
-    return result
+                                   T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate,
+                                   swept_rad=est.swept_angle)
+        end = complete_lost_end(t, T_final, result.grasped, result.status == STATUS_MEASURED, joint,
+                                opts.filter.velocity_tau_s, follow)
+        T_final = end.T_world_tip
+        if end.axis_point is not None:  # the leaf's lines place the axis better than a short arc's radius
+            joint = replace(joint, axis_point=end.axis_point)
+    poses = np.concatenate([T_final[:, :3, 3], continuous_quaternions(
+        Rotation.from_matrix(T_final[:, :3, :3]).as_quat())], axis=1)
+    return replace(result, trajectory=Trajectory(t, poses, quality), joint=joint, joint_error=problem)
 
 
-def _complete_lost_end(result: TrackResult, T_world_tip: np.ndarray, opts: TrackOptions, follow=None) -> TrackResult:
-    """`result` with the grasped frames after the last measurement predicted along the measured span's joint."""
+def estimate_joint(result: TrackResult) -> tuple[ArticulationEstimate | None, str | None]:
+    """The element's joint from a track: (estimate, None), or (None, why not).
+
+    The type is chosen (artisg.articulation.estimate_from_trajectory) on the measured span with its
+    gaps bridged by the smoother (`evidence_trajectory`): a door seen before and after a long
+    hide is two short clusters of poses on their own, which a line through both can seem to
+    explain, while the bridged span is one continuous motion. The axis of that type is then
+    fitted to the measured frames alone (`measured_trajectory`): the bridged frames cut a door's
+    arc short and would pull its centre in. Where the measured frames alone admit no fit of the
+    type, the span's axis is kept.
+    """
     try:
-        evidence = result.evidence_trajectory()
-    except TrackingError:
-        return result
-    T, changed = complete_lost_end(result.trajectory.t, T_world_tip, result.grasped,
-                                   result.status == STATUS_MEASURED, evidence, opts.filter.velocity_tau_s, follow)
-    if not changed:
-        return result
-    poses = np.concatenate([T[:, :3, 3], continuous_quaternions(Rotation.from_matrix(T[:, :3, :3]).as_quat())], axis=1)
-    return replace(result, trajectory=Trajectory(result.trajectory.t, poses, result.trajectory.quality))
+        chosen = estimate_from_trajectory(result.evidence_trajectory())
+    except ArtisgError as exc:
+        return None, str(exc)
+    try:
+        return estimate_from_trajectory(result.measured_trajectory(), joint_type=chosen.type), None
+    except ArtisgError:
+        return chosen, None
 
 
 __all__ = ["QUALITY_REF_STD_M", "STATUS_MEASURED", "STATUS_PREDICTED", "STATUS_REJECTED", "TrackOptions",
-           "TrackResult", "TrackingError", "track_demo"]
+           "TrackResult", "TrackingError", "estimate_joint", "track_demo"]
