@@ -24,6 +24,7 @@ FPS = 30.0
 N_MEASURED, N_LOST = 20, 45
 TURN_TOL_DEG = 0.5  # followed turn vs the true one (measured: 0.08 deg, 2 mm depth noise)
 AXIS_TOL_M = 0.01  # re-placed axis vs the true hinge line (measured: 0.3 mm)
+AXIS_DIRECTION_TOL_DEG = 0.3  # the leaf planes' axis vs the hinge, from a fitted one 4 deg off (measured: 0.016 deg)
 
 
 class _Frame:
@@ -125,8 +126,22 @@ def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
     assert kept.axis_point is None
 
 
+def test_leaf_planes_orient_an_axis_a_short_arc_tilted():
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(3))
+    rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
+    tilted = np.array([math.cos(math.radians(4.0)), 0.0, math.sin(math.radians(4.0))])  # 4 deg up out of the floor
+    leaf = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, tilted, rate_rad_s=rate)
+    assert leaf.axis_direction is not None and leaf.axis_direction @ tilted > 0  # signed as the fitted axis
+    err = math.degrees(math.acos(min(1.0, abs(float(leaf.axis_direction @ AXIS_U)))))
+    assert err < AXIS_DIRECTION_TOL_DEG, err
+    # Planes that barely turn (a leaf followed over a few degrees) say nothing about the direction.
+    few = np.zeros(len(t), bool)
+    few[N_MEASURED:N_MEASURED + 4] = True
+    assert follow_leaf(frames, CAMERA, T_wc, t, measured, few, tips, AXIS_P, tilted, rate_rad_s=rate).axis_direction is None
+
+
 def test_nothing_is_followed_without_a_leaf_in_view():
     frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(2))
     empty = [type(f)(np.full_like(f.depth_m(), np.nan)) for f in frames]
     leaf = follow_leaf(empty, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=1.0)
-    assert not np.isfinite(leaf.turn_rad).any() and leaf.axis_point is None
+    assert not np.isfinite(leaf.turn_rad).any() and leaf.axis_point is None and leaf.axis_direction is None

@@ -68,6 +68,16 @@ LINE_THROUGH_AXIS_M = 0.04
 # dishwasher whose fitted axis was 0.8 cm off), while the axes fitted to the 40 clean Table III arcs
 # (33-98 deg) were all within 1.4 cm; the 1 s hide leaves arcs of 7-18 deg, their axes 1-11 cm off.
 REPLACE_MAX_SWEPT_DEG = 25.0
+# Every leaf plane contains the hinge line, so the axis direction is the one at right angles to all their
+# normals (the smallest eigenvector of sum n n^T), given MIN_AXIS_LINES planes whose normals spread over
+# this much about the axis [deg]: on the Table III drop-down doors, planes over 30-53 deg gave the axis
+# within 0.03-0.18 deg where the short arcs' fits were 0.4-2.8 deg off; over 4 deg, 2.4 deg off.
+MIN_PLANE_SPREAD_DEG = 20.0
+PLANE_INLIER_M = 0.008  # a leaf plane is refitted to the band's points within this of it [m] ...
+PLANE_REFITS = 2  # ... this many times, starting from the line's inliers
+# A direction from the planes further than this from the fitted one [deg] is not the door's (something else
+# was followed): the fitted one is kept.
+MAX_PLANE_TILT_DEG = 10.0
 LEAF_MIN_SPAN_FRACTION = 0.3  # its inliers span at least this fraction of the radius band along it
 RATE_WINDOW_S = 0.2  # the leaf's rate is fitted over the angles found this recently [s]
 MAX_RATE_RAD_S = 3.0  # the leaf turns at most this fast [rad/s] (a person swinging a door: ~1-2)
@@ -169,11 +179,27 @@ def _distance(line: tuple[float, np.ndarray], q: np.ndarray) -> float:
     return abs(float((c - q) @ np.array([-math.sin(angle), math.cos(angle)])))
 
 
+def _leaf_plane_normal(x: np.ndarray, c: np.ndarray, line: tuple[float, np.ndarray]) -> np.ndarray | None:
+    """Unit normal (3,) of the leaf's plane through the world points x (n, 3) [m] of a frame's radius band
+    (their cross-section positions c (n, 2)) near the leaf's `line` there; None with too few points."""
+    angle, q = line
+    y = x[np.abs((c - q) @ np.array([-math.sin(angle), math.cos(angle)])) < LINE_INLIER_M]
+    normal = None
+    for _ in range(PLANE_REFITS + 1):
+        if len(y) < MIN_LEAF_POINTS:
+            return normal
+        centre = y.mean(axis=0)
+        normal = np.linalg.svd(y - centre, full_matrices=False)[2][2]
+        y = x[np.abs((x - centre) @ normal) < PLANE_INLIER_M]
+    return normal
+
+
 def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: float,
-                 seed: int, wedge_deg: float) -> tuple[np.ndarray, dict[int, tuple[float, np.ndarray]]]:
+                 seed: int, wedge_deg: float, planes: bool = False
+                 ) -> tuple[np.ndarray, dict[int, tuple[float, np.ndarray]], dict[int, np.ndarray]]:
     """One follow of the leaf about the axis (point, direction), `points(k)` giving frame k's world
     points (n, 3) [m]: (turn (N,) [rad], NaN where not found; the leaf line found per frame, in this
-    axis's cross-section)."""
+    axis's cross-section; with `planes`, the leaf plane's world normal (3,) per frame where found)."""
     rng = np.random.default_rng(seed)
     n = len(t)
     turn = np.full(n, np.nan)
@@ -183,11 +209,17 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
     r_lo = LEAF_MIN_RADIUS_FRACTION * frame.radius
     r_hi = frame.radius + LEAF_RADIUS_MARGIN_M
 
-    def cut(k: int) -> np.ndarray:
-        a, c = frame.coordinates(points(k))
+    normals: dict[int, np.ndarray] = {}
+
+    def band(k: int) -> tuple[np.ndarray, np.ndarray]:
+        x = points(k)
+        a, c = frame.coordinates(x)
         rho = np.hypot(c[:, 0], c[:, 1])
         keep = (np.abs(a - frame.a_tip) < LEAF_HALF_WIDTH_M) & (rho > r_lo) & (rho < r_hi)
-        return c[keep]
+        return x[keep], c[keep]
+
+    def cut(k: int) -> np.ndarray:
+        return band(k)[1]
 
     # Refer the leaf to the tip: leaf angle minus tip angle over the last measured frames.
     offsets = []
@@ -209,9 +241,14 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
             break
         expected = angle + rate * gap
         half_width = math.radians(wedge_deg + LEAF_WEDGE_GROWTH_DEG_S * gap)
-        found = leaf_line(cut(int(k)), expected + offset, rng, half_width)
+        x, c = band(int(k))
+        found = leaf_line(c, expected + offset, rng, half_width)
         if found is None:
             continue
+        if planes:
+            normal = _leaf_plane_normal(x, c, found)
+            if normal is not None:
+                normals[int(k)] = normal
         new = expected + float(_wrap(found[0] - offset - expected))
         history.append((float(t[k]), new))
         recent = [h for h in history if h[0] >= float(t[k]) - RATE_WINDOW_S]
@@ -221,7 +258,25 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
         angle, t_prev = new, float(t[k])
         turn[k] = new
         lines[int(k)] = found
-    return turn, lines
+    return turn, lines, normals
+
+
+def _planes_axis(normals: dict[int, np.ndarray], frame: "_AxisFrame") -> np.ndarray | None:
+    """The axis direction (3,) all leaf planes (their unit normals) contain, signed as `frame`'s axis; None
+    when they are fewer than MIN_AXIS_LINES, spread less than MIN_PLANE_SPREAD_DEG about the axis, or
+    give a direction over MAX_PLANE_TILT_DEG from the fitted one."""
+    if len(normals) < MIN_AXIS_LINES:
+        return None
+    n = np.array(list(normals.values()))
+    # A normal's sign is arbitrary: spread of the doubled angles about the fitted axis, halved.
+    doubled = np.unwrap(2.0 * np.arctan2(n @ frame.e2, n @ frame.e1))
+    if math.degrees(float(np.ptp(doubled)) / 2.0) < MIN_PLANE_SPREAD_DEG:
+        return None
+    u = np.linalg.eigh(n.T @ n)[1][:, 0]
+    u = u if u @ frame.u >= 0 else -u
+    if math.degrees(math.acos(min(1.0, float(u @ frame.u)))) > MAX_PLANE_TILT_DEG:
+        return None
+    return u
 
 
 def _replaced_axis(lines: dict[int, tuple[float, np.ndarray]], frame: "_AxisFrame") -> np.ndarray | None:
@@ -250,10 +305,13 @@ class LeafFollow:
             where the leaf was found (sign as artisg.tracking.lost_end.joint_coordinate); NaN elsewhere.
         axis_point: (3,) [m] the axis re-placed where the leaf's lines meet (same direction as the
             fitted axis), or None where they were too few or too alike to say.
+        axis_direction: (3,) unit, the axis direction all the leaf planes found contain (signed as the
+            fitted one), or None where they were too few or too alike to say.
     """
 
     turn_rad: np.ndarray
     axis_point: np.ndarray | None
+    axis_direction: np.ndarray | None = None
 
 
 def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, t: np.ndarray,
@@ -282,11 +340,15 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
     axis's direction well and its radius badly): it is re-placed at the lines'
     least-squares intersection, lines passing further than twice that from it are dropped, and the
     intersection is taken again. Angles are directions, so they do not depend on where the axis is.
+
+    The second pass also fits each found leaf's plane in 3D (the band's points near its line, refitted
+    PLANE_REFITS times), and the axis direction is the one all those planes contain (_planes_axis):
+    an arc of 10-20 deg fixes it to a degree or two, a leaf followed over 30-50 deg to a tenth.
     """
     n = len(t)
     m = np.flatnonzero(measured)
     if len(m) == 0 or not np.any(lost):
-        return LeafFollow(np.full(n, np.nan), None)
+        return LeafFollow(np.full(n, np.nan), None, None)
 
     lifted: dict[int, np.ndarray] = {}  # both passes cut the same frames: decode and lift each depth image once
 
@@ -295,15 +357,16 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
             lifted[k] = _world_points(frames[k].depth_m(), intrinsics, T_world_cam[k])
         return lifted[k]
 
-    def follow(about: np.ndarray, wedge_deg: float):
-        return _follow_pass(points, t, m, lost, tips_world, about, direction, rate_rad_s, seed, wedge_deg)
+    def follow(about: np.ndarray, wedge_deg: float, planes: bool = False):
+        return _follow_pass(points, t, m, lost, tips_world, about, direction, rate_rad_s, seed, wedge_deg, planes)
 
-    _, lines = follow(np.asarray(point, float), FIRST_PASS_WEDGE_DEG)
+    _, lines, _ = follow(np.asarray(point, float), FIRST_PASS_WEDGE_DEG)
     axis_point = None
     if math.degrees(abs(swept_rad)) < REPLACE_MAX_SWEPT_DEG:
         axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))
-    turn, _ = follow(np.asarray(point, float) if axis_point is None else axis_point, LEAF_WEDGE_DEG)
-    return LeafFollow(turn, axis_point)
+    about = np.asarray(point, float) if axis_point is None else axis_point
+    turn, _, normals = follow(about, LEAF_WEDGE_DEG, planes=True)
+    return LeafFollow(turn, axis_point, _planes_axis(normals, _AxisFrame(about, direction, tips_world[int(m[-1])])))
 
 
 __all__ = ["LeafFollow", "follow_leaf", "leaf_line"]

@@ -95,20 +95,23 @@ def lost_amounts(t: np.ndarray, k_last: int, lost: np.ndarray, rate: float, tau_
 
 def predicted_end(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, lost: np.ndarray,
                   estimate, tau_s: float, followed: np.ndarray | None = None,
-                  axis_point: np.ndarray | None = None, rate: float | None = None) -> np.ndarray:
+                  axis_point: np.ndarray | None = None, rate: float | None = None,
+                  axis_direction: np.ndarray | None = None) -> np.ndarray:
     """Poses T_world_tip (N, 4, 4) with the `lost` frames (bool (N,), all after the last `measured` one)
     moved along the joint `estimate` (an artisg.articulation.ArticulationEstimate of the measured
     span) from the last measured pose by `lost_amounts`; other rows unchanged. `axis_point` (3,) [m]
     moves a revolute axis (same direction) for that motion, e.g. to where a followed door leaf turns;
-    `rate` is `last_rate` when the caller has it already."""
+    `rate` is `last_rate` when the caller has it already; `axis_direction` (3,) turns a revolute axis about
+    its point, e.g. to the direction a followed door leaf's planes contain."""
     out = np.array(T_world_tip, dtype=float)
     k_last = int(np.flatnonzero(measured)[-1])
     if rate is None:
         rate = last_rate(t, out, measured, estimate)
     amounts = lost_amounts(t, k_last, lost, rate, tau_s, followed)
     point = estimate.axis_point if axis_point is None else np.asarray(axis_point, float)
+    direction = estimate.axis_direction if axis_direction is None else np.asarray(axis_direction, float)
     for k in np.flatnonzero(lost):
-        out[k] = joint_motion(estimate.type, point, estimate.axis_direction, amounts[k]) @ out[k_last]
+        out[k] = joint_motion(estimate.type, point, direction, amounts[k]) @ out[k_last]
     return out
 
 
@@ -132,11 +135,14 @@ class LostEnd:
         n_predicted: lost frames predicted (0: no lost end, the poses are the input's).
         axis_point: (3,) [m] where the followed door leaf turns about (artisg.tracking.leaf_follow), when
             it re-placed the fitted axis (same direction); None otherwise.
+        axis_direction: (3,) unit, the direction the followed leaf's planes contain, when they were
+            enough to say; None otherwise.
     """
 
     T_world_tip: np.ndarray
     n_predicted: int
     axis_point: np.ndarray | None = None
+    axis_direction: np.ndarray | None = None
 
 
 def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float, follow=None) -> LostEnd:
@@ -146,17 +152,22 @@ def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float,
 
     `follow`, optional: callable (estimate, measured (N,) bool, lost (N,) bool, rate) -> an object with
     `turn_rad` ((N,) the motion since the last measurement, measured at some lost frames, NaN
-    elsewhere) and `axis_point` ((3,) where that motion turns about, or None): revolute joints only,
-    the door leaf in depth (artisg.tracking.leaf_follow.follow_leaf)."""
+    elsewhere), `axis_point` ((3,) where that motion turns about, or None) and `axis_direction` ((3,)
+    the axis it turns about, or None): revolute joints only, the door leaf in depth
+    (artisg.tracking.leaf_follow.follow_leaf)."""
     lost = lost_end_frames(grasped, measured)
     if not lost.any():
         return LostEnd(np.asarray(T_world_tip, float), 0)
     m = np.asarray(grasped, bool) & np.asarray(measured, bool)
     t = np.asarray(t, float)
     rate = last_rate(t, T_world_tip, m, estimate)
-    followed, axis_point = None, None
+    followed, axis_point, axis_direction = None, None, None
     if follow is not None and estimate.type == "revolute":
         leaf = follow(estimate, m, lost, rate)
-        followed, axis_point = leaf.turn_rad, leaf.axis_point
-    T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate)
-    return LostEnd(T, int(lost.sum()), None if axis_point is None else np.asarray(axis_point, float))
+        followed, axis_point, axis_direction = leaf.turn_rad, leaf.axis_point, leaf.axis_direction
+    T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate, axis_direction)
+
+    def as_array(v):
+        return None if v is None else np.asarray(v, float)
+
+    return LostEnd(T, int(lost.sum()), as_array(axis_point), as_array(axis_direction))

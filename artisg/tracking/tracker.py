@@ -22,7 +22,7 @@ from artisg.tracking.pose_filter import (
 )
 from artisg.tracking.gap_fill import fill_gaps
 from artisg.tracking.leaf_follow import follow_leaf
-from artisg.tracking.lost_end import complete_lost_end
+from artisg.tracking.lost_end import complete_lost_end, joint_coordinate
 from artisg.tracking.slam_step import SlamStep, filter_undoing_steps, find_camera_steps, undo_slam_steps
 from artisg.tracking.sphere_pose import SpherePoseEstimator, planar_alternatives
 from artisg.tracking.visual_odometry import odometry_residuals
@@ -109,7 +109,9 @@ class TrackResult:
             `raw_poses`) before the final filter pass, earliest first; offsets in the world frame
             the trajectory is in (the camera track's first, then the sphere track's).
         joint: the element's joint estimated from the track (estimate_joint), in the trajectory's
-            frame; None where none could be estimated (`joint_error` says why).
+            frame, its axis refined by the door leaf where one was followed, its range the opening
+            the whole grasped trajectory reaches (bridged gaps and completed end included); None
+            where none could be estimated (`joint_error` says why).
         joint_error: why `joint` is None, else None.
     """
 
@@ -310,6 +312,13 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
         T_final = end.T_world_tip
         if end.axis_point is not None:  # the leaf's lines place the axis better than a short arc's radius
             joint = replace(joint, axis_point=end.axis_point)
+        if end.axis_direction is not None:  # ... and its planes orient it better than a short arc
+            joint = replace(joint, axis_direction=end.axis_direction)
+    # The opening demonstrated is the whole grasp's, bridged and completed, not the measured span's alone:
+    # a drop-down door seen over its first 40 deg and followed to 80 deg was opened 80 deg.
+    grasped = result.grasped
+    opened = joint_coordinate(T_final[grasped, :3, 3], joint.type, joint.axis_point, joint.axis_direction)
+    joint = replace(joint, range=max(joint.range, float(np.max(np.abs(opened - opened[0])))))
     poses = np.concatenate([T_final[:, :3, 3], continuous_quaternions(
         Rotation.from_matrix(T_final[:, :3, :3]).as_quat())], axis=1)
     return replace(result, trajectory=Trajectory(t, poses, quality), joint=joint, joint_error=problem)
