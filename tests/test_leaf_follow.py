@@ -145,3 +145,30 @@ def test_nothing_is_followed_without_a_leaf_in_view():
     empty = [type(f)(np.full_like(f.depth_m(), np.nan)) for f in frames]
     leaf = follow_leaf(empty, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=1.0)
     assert not np.isfinite(leaf.turn_rad).any() and leaf.axis_point is None and leaf.axis_direction is None
+
+
+# ------------------------------------------------------------------------------------------ a rendered dishwasher
+
+RANGE_TOL_RAD = 0.1  # the tracked joint's range vs the true opening (measured: 0.009 rad of 1.25)
+SPAN_SHORT_FRACTION = 0.8  # the measured span alone falls short of the opening by more than this (0.58 of it)
+
+
+def test_rendered_dishwasher_range_is_the_whole_opening_not_the_seen_part(tmp_path):
+    import json
+
+    from artisg.articulation import estimate_from_trajectory
+    from artisg.demo import load_demo
+    from artisg.sim.demonstrator import demonstrate
+    from artisg.sim.scene import build_scene
+    from artisg.tracking import track_demo
+
+    # A drop-down door: the hand ends under it, out of the camera's sight, for the last ~40 % of the swing.
+    demonstrate(build_scene("kitchen", 0), tmp_path / "demo", element_id="dishwasher_0/handle_0", view="static",
+                rng=np.random.default_rng(3), fps=10, open_duration_s=3.0, progress=False,
+                truth_path=tmp_path / "truth.json", sphere_visibility=False)
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    result = track_demo(load_demo(tmp_path / "demo"), T_world_anchor=np.reshape(truth["T_world_anchor"], (4, 4)))
+    opened = float(np.ptp([f["q"] for f in truth["frames"] if f["grasped"]]))
+    assert result.joint.type == "revolute"
+    assert abs(result.joint.range - opened) < RANGE_TOL_RAD
+    assert estimate_from_trajectory(result.evidence_trajectory()).range < SPAN_SHORT_FRACTION * opened
