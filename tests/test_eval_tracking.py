@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 
 from artisg.cli.main import main
-from artisg.eval.tracking_suite import JOINT_TYPES, _summarise, axis_errors, score_case, slam_floor, tracking_cases
+from artisg.eval.tracking_suite import (
+    DRIFT_WINDOW_S,
+    JOINT_TYPES,
+    _summarise,
+    axis_errors,
+    score_case,
+    slam_drift_floor,
+    slam_floor,
+    tracking_cases,
+)
 
 ANGLE_TOL_DEG = 1e-9
 DIST_TOL_M = 1e-12
@@ -28,6 +37,18 @@ def test_axis_errors_are_sign_free_and_measure_at_the_path():
     tilt = np.radians(2.0)
     _, d = axis_errors([np.sin(tilt), 0, np.cos(tilt)], [0, 0, 0], [0, 0, 1], [0, 0, 0], [0.4, 0, 1.0])
     assert abs(d - np.sin(tilt)) < DIST_TOL_M  # 1 m up a line tilted by 2 deg
+
+
+def test_slam_drift_floor_keeps_the_drift_and_averages_the_jitter_out():
+    rng = np.random.default_rng(0)
+    t = np.arange(300) / 30.0
+    jitter = rng.normal(0.0, 0.004, (300, 3))  # 4 mm per axis, white
+    drift = np.outer(t / t[-1], [0.006, 0.0, 0.0])  # 6 mm over the demo, slow
+    n_window = DRIFT_WINDOW_S * 30.0 + 1
+    assert slam_drift_floor(jitter, t) < 2.0 * 0.004 * np.sqrt(3.0 / n_window)  # averaged out
+    drift_rms = float(np.sqrt(np.mean(np.sum(drift ** 2, axis=1))))
+    assert abs(slam_drift_floor(drift + jitter, t) - drift_rms) < 0.1 * drift_rms  # the drift stays
+    assert np.isnan(slam_drift_floor(np.zeros((0, 3)), np.zeros(0)))
 
 
 def test_slam_floor_is_the_tip_displacement_of_the_camera_pose_error():
@@ -97,6 +118,7 @@ def test_score_case_tracks_estimates_and_registers(rendered):
     assert scores["theta_err_deg"] < SCORE_THETA_MAX_DEG
     assert math.isfinite(scores["d_err_cm"])
     assert 0.0 < scores["t_err_slam_floor_cm"] < SCORE_T_ERR_MAX_CM  # default SLAM noise is on
+    assert 0.0 < scores["t_err_slam_drift_cm"] < scores["t_err_slam_floor_cm"]  # the jitter averaged out
     assert json.loads(truth.read_text())["frames"][0]["sphere_px"] is None  # visibility pass skipped
 
 

@@ -28,6 +28,8 @@ Metrics (per case, then averaged per view and joint type):
   ``t_err_slam_floor_cm``: the RMS tip error the head camera's reported SLAM poses alone cause
   (true registration, a perfect measurement of the sphere in the camera): the error no tracking
   can remove without another absolute reference than the anchor at the start.
+  ``t_err_slam_drift_cm``: the same error averaged over DRIFT_WINDOW_S about each frame before the
+  RMS: its per-frame jitter averaged out (as a smoother could), the drift since the anchor look left.
 - ``theta_err_deg``: angle between estimated and true axis directions, sign-free.
 - ``d_err_cm`` (revolute): distance from the true axis, at its point nearest the true tip
   path's centroid, to the estimated axis line.
@@ -63,6 +65,9 @@ VIEWS = ("static", "dynamic")
 FAULT_SET = "dynamic_faults"
 MAX_SCENE_SEEDS = 200
 DEMO_SEED_BASE = 7000
+# The SLAM floor's drift part: the camera-pose error averaged over this window about each frame [s] (its
+# 1.5 mm / 0.12 deg per-frame jitter drops by sqrt(15) at 30 Hz; the drift barely moves in 0.5 s).
+DRIFT_WINDOW_S = 0.5
 # Paper Table III, dynamic view (ArtiSG row).
 PAPER_DYNAMIC = {"prismatic": {"t_err_cm": 0.820, "theta_err_deg": 1.314},
                  "revolute": {"t_err_cm": 0.899, "theta_err_deg": 2.322, "d_err_cm": 1.225}}
@@ -171,13 +176,16 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     centroid = tip_true.mean(axis=0)
     T_world_anchor = np.array(truth["T_world_anchor"], float).reshape(4, 4) if truth["T_world_anchor"] else None
     T_world_slam_true = np.array(truth["T_world_slam"], float).reshape(4, 4)
-    slam_floor_cm = 100 * slam_floor(demo, stored, idx, T_world_slam_true)
+    camera_err = slam_errors(demo, stored, idx, T_world_slam_true)
+    slam_floor_cm = 100 * _rms(camera_err)
+    slam_drift_cm = 100 * slam_drift_floor(camera_err, np.asarray(demo.t, float)[idx])
     out: dict[str, dict] = {}
     registration, p1_slam = None, None
     if "artisg" in methods:
         m = {"type_ok": False, "t_err_cm": math.nan, "t_err_seen_cm": math.nan, "seen_fraction": math.nan,
              "t_err_tracking_cm": math.nan, "theta_err_deg": math.nan,
-             "d_err_cm": math.nan, "t_err_slam_floor_cm": slam_floor_cm, "error": None}
+             "d_err_cm": math.nan, "t_err_slam_floor_cm": slam_floor_cm,
+             "t_err_slam_drift_cm": slam_drift_cm, "error": None}
         try:
             res = track_demo(demo, T_world_anchor=T_world_anchor)
             registration = res.registration
@@ -220,22 +228,45 @@ def score_case(demo_dir: Path, truth_path: Path, methods: Sequence[str], seed: i
     return out
 
 
-def slam_floor(demo, truth_frames: list[dict], stored: np.ndarray, T_world_slam_true: np.ndarray) -> float:
-    """RMS [m] over ``truth_frames`` (their demo frame indices ``stored``) of the tip's displacement by the
-    error of the reported camera pose: E = T_world_cam_reported T_world_cam_true^-1 applied to the true tip,
-    the reported pose taken to the world with the true SLAM-to-world transform. Evaluator-only (reads truth)."""
+def slam_errors(demo, truth_frames: list[dict], stored: np.ndarray, T_world_slam_true: np.ndarray) -> np.ndarray:
+    """(M, 3) [m]: for each of ``truth_frames`` (their demo frame indices ``stored``) the tip's displacement by
+    the error of the reported camera pose: E = T_world_cam_reported T_world_cam_true^-1 applied to the true
+    tip, the reported pose taken to the world with the true SLAM-to-world transform. Evaluator-only (reads truth)."""
     from scipy.spatial.transform import Rotation
 
     T_slam_cam = demo.T_world_cam  # (N, 4, 4), built per access
-    err = []
-    for f, k in zip(truth_frames, stored):
+    err = np.zeros((len(truth_frames), 3))
+    for i, (f, k) in enumerate(zip(truth_frames, stored)):
         T_true = np.eye(4)
         T_true[:3, :3] = Rotation.from_quat(f["T_world_cam"]["q_xyzw"]).as_matrix()
         T_true[:3, 3] = f["T_world_cam"]["p"]
         E = T_world_slam_true @ T_slam_cam[k] @ np.linalg.inv(T_true)
         p = np.asarray(f["T_world_tip"]["p"], float)
-        err.append(E[:3, :3] @ p + E[:3, 3] - p)
-    return float(np.sqrt(np.mean(np.sum(np.square(err), axis=1)))) if err else math.nan
+        err[i] = E[:3, :3] @ p + E[:3, 3] - p
+    return err
+
+
+def _rms(vectors: np.ndarray) -> float:
+    """RMS norm of vectors (M, 3); NaN without any."""
+    return float(np.sqrt(np.mean(np.sum(vectors ** 2, axis=1)))) if len(vectors) else math.nan
+
+
+def slam_floor(demo, truth_frames: list[dict], stored: np.ndarray, T_world_slam_true: np.ndarray) -> float:
+    """RMS [m] of `slam_errors` (NaN without frames)."""
+    return _rms(slam_errors(demo, truth_frames, stored, T_world_slam_true))
+
+
+def slam_drift_floor(errors: np.ndarray, t: np.ndarray, window_s: float = DRIFT_WINDOW_S) -> float:
+    """RMS [m] of the camera-pose tip errors (M, 3) [m] at times t (M,) [s], each first averaged over the
+    frames within window_s / 2 of it: the white per-frame jitter averages out, the drift (a random walk
+    with the distance walked) stays (NaN without frames)."""
+    if len(errors) == 0:
+        return math.nan
+    t = np.asarray(t, float)
+    lo = np.searchsorted(t, t - window_s / 2, side="left")
+    hi = np.searchsorted(t, t + window_s / 2, side="right")
+    c = np.concatenate([np.zeros((1, 3)), np.cumsum(errors, axis=0)])
+    return _rms((c[hi] - c[lo]) / (hi - lo)[:, None])
 
 
 def _fill_axis(m: dict, est_type: str, direction, point, joint: dict, centroid) -> None:
@@ -264,7 +295,7 @@ def _summarise(rows: list[tuple[TrackingCase, dict]], method: str) -> dict:
         keys = ["t_err_cm", "theta_err_deg"] + (["d_err_cm"] if jtype == "revolute" else [])
         if method == "artisg":
             keys += ["t_err_seen_cm", "seen_fraction", "t_err_shape_cm", "t_err_tracking_cm",
-                     "registration_at_element_cm", "t_err_slam_floor_cm"]
+                     "registration_at_element_cm", "t_err_slam_floor_cm", "t_err_slam_drift_cm"]
         entry = {k: _mean(m.get(k) for m in ms) for k in keys}
         entry["theta_err_deg_max"] = None if not ms else _max(m["theta_err_deg"] for m in ms)
         entry["n"] = len(ms)
@@ -369,7 +400,8 @@ def tracking_table(report: dict) -> str:
         for key, what in (("t_err_seen_cm", "over the span the camera saw"),
                           ("t_err_tracking_cm", "true SLAM-to-world registration"),
                           ("t_err_shape_cm", "mean offset removed (path shape)"),
-                          ("t_err_slam_floor_cm", "SLAM camera-pose error alone (floor)")):
+                          ("t_err_slam_floor_cm", "SLAM camera-pose error alone (floor)"),
+                          ("t_err_slam_drift_cm", "its drift, jitter averaged over 0.5 s")):
             lines.append(f"artisg T_err, {what}, P / R [cm]: " + ", ".join(
                 f"{cond} {f(s['prismatic'][key]).strip()} / {f(s['revolute'][key]).strip()}"
                 for cond, s in report["methods"]["artisg"].items()))
