@@ -223,7 +223,9 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     Per frame: detect the layout's markers, PnP on all corners (SQPNP + LM) -> T_cam_sphere
     with a covariance from the reprojection error and the corner geometry; T_world_sphere =
     T_world_cam T_cam_sphere; then the adaptive Kalman filter (and smoother) on SE(3);
-    finally T_world_tip = T_world_sphere T_sphere_tip.
+    finally T_world_tip = T_world_sphere T_sphere_tip. The element's joint is estimated from the track
+    (estimate_joint: `result.joint`); offline (`smooth`), the grasp's hidden stretches are bridged and its
+    lost end predicted on that joint (artisg.tracking.gap_fill, lost_end, leaf_follow).
 
     Raises:
         TrackingError: fewer than 2 frames, or no frame shows enough sphere markers.
@@ -294,21 +296,33 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     joint, problem = estimate_joint(result)
     if joint is None or not opts.smooth:
         return replace(result, joint=joint, joint_error=problem)
-    measured = result.grasped & (result.status == STATUS_MEASURED)
+    follow = None
+    if opts.follow_leaf:
+        T_world_cam_final = undo_slam_steps(T_world_cam, steps)  # the sphere track's steps are the camera's
+
+        def follow(est, measured, lost, rate):
+            return follow_leaf(demo.frames, demo.intrinsics, T_world_cam_final, t, measured, lost,
+                               T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate,
+                               swept_rad=est.swept_angle)
+    T_final, joint = _completed_on_joint(result, T_world_tip, joint, opts, follow)
+    poses = np.concatenate([T_final[:, :3, 3], continuous_quaternions(
+        Rotation.from_matrix(T_final[:, :3, :3]).as_quat())], axis=1)
+    return replace(result, trajectory=Trajectory(t, poses, quality), joint=joint, joint_error=problem)
+
+
+def _completed_on_joint(result: TrackResult, T_world_tip: np.ndarray, joint: ArticulationEstimate,
+                        opts: TrackOptions, follow=None) -> tuple[np.ndarray, ArticulationEstimate]:
+    """The smoothed tip poses T_world_tip (N, 4, 4) with the grasp's gaps bridged and its lost end predicted on
+    `joint` (as `opts` asks; `follow` follows the door leaf, see complete_lost_end), and the joint with
+    what the leaf showed of its axis and the opening the completed grasp reaches as its range."""
+    t = result.trajectory.t
+    measured = result.status == STATUS_MEASURED
     T_final = T_world_tip
     if opts.fill_gaps:
-        T_final, _ = fill_gaps(t, T_final, measured, joint)
+        T_final, _ = fill_gaps(t, T_final, result.grasped & measured, joint)
     if opts.complete_lost_end:
-        follow = None
-        if opts.follow_leaf:
-            T_world_cam_final = undo_slam_steps(T_world_cam, steps)  # the sphere track's steps are the camera's
-
-            def follow(est, measured, lost, rate):
-                return follow_leaf(demo.frames, demo.intrinsics, T_world_cam_final, t, measured, lost,
-                                   T_world_tip[:, :3, 3], est.axis_point, est.axis_direction, rate_rad_s=rate,
-                                   swept_rad=est.swept_angle)
-        end = complete_lost_end(t, T_final, result.grasped, result.status == STATUS_MEASURED, joint,
-                                opts.filter.velocity_tau_s, follow)
+        end = complete_lost_end(t, T_final, result.grasped, measured, joint, opts.filter.velocity_tau_s,
+                                follow if opts.follow_leaf else None)
         T_final = end.T_world_tip
         if end.axis_point is not None:  # the leaf's lines place the axis better than a short arc's radius
             joint = replace(joint, axis_point=end.axis_point)
@@ -316,12 +330,8 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
             joint = replace(joint, axis_direction=end.axis_direction)
     # The opening demonstrated is the whole grasp's, bridged and completed, not the measured span's alone:
     # a drop-down door seen over its first 40 deg and followed to 80 deg was opened 80 deg.
-    grasped = result.grasped
-    opened = joint_coordinate(T_final[grasped, :3, 3], joint.type, joint.axis_point, joint.axis_direction)
-    joint = replace(joint, range=max(joint.range, float(np.max(np.abs(opened - opened[0])))))
-    poses = np.concatenate([T_final[:, :3, 3], continuous_quaternions(
-        Rotation.from_matrix(T_final[:, :3, :3]).as_quat())], axis=1)
-    return replace(result, trajectory=Trajectory(t, poses, quality), joint=joint, joint_error=problem)
+    opened = joint_coordinate(T_final[result.grasped, :3, 3], joint.type, joint.axis_point, joint.axis_direction)
+    return T_final, replace(joint, range=max(joint.range, float(np.max(np.abs(opened - opened[0])))))
 
 
 def estimate_joint(result: TrackResult) -> tuple[ArticulationEstimate | None, str | None]:
