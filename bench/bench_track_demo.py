@@ -1,5 +1,5 @@
-"""Whole-demonstration tracking time: artisg.tracking.track_demo on demo folders, with the SLAM-step check by the
-images (visual odometry) and the door-leaf follow each switched off and on. PNG decoding is included (the
+"""Whole-demonstration tracking time: artisg.tracking.track_demo on demo folders, with the gaps bridged on the
+joint, the SLAM-step check by the images (visual odometry) and the door-leaf follow switched on one by one. PNG decoding is included (the
 checks read depth images the sphere tracking does not)."""
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ def main(argv=None) -> int:
     from artisg.demo import load_demo
     from artisg.tracking import TrackOptions, track_demo
 
-    settings = {"sphere only": dict(check_odometry=False, follow_leaf=False),
+    settings = {"sphere only": dict(check_odometry=False, follow_leaf=False, fill_gaps=False),
+                "+ gaps bridged on the joint": dict(check_odometry=False, follow_leaf=False),
                 "+ images check SLAM": dict(check_odometry=True, follow_leaf=False),
                 "+ door leaf": dict(check_odometry=True, follow_leaf=True)}
     totals = {name: 0.0 for name in settings}
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
         print(f"{Path(d).name}: {len(demo.frames)} frames; " + ", ".join(row))
     print(f"{len(args.demos)} demonstrations, {frames} frames, 1 thread:")
     for name, total in totals.items():
-        print(f"  {name:22s} {total / len(args.demos):.2f} s a demonstration = {frames / total:.0f} frames/s")
+        print(f"  {name:28s} {total / len(args.demos):.2f} s a demonstration = {frames / total:.0f} frames/s")
     print(f"rerun: {RERUN}")
     return 0
 
