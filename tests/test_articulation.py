@@ -385,3 +385,16 @@ def test_cli_estimate_bad_file_is_one_line_input_error(tmp_path):
     with pytest.raises(InputError, match="track.txt:2") as err:
         _cli(["estimate", str(path)])
     assert "\n" not in str(err.value)
+
+
+def test_short_arc_whose_orientation_turns_with_the_travel_is_revolute_though_the_bic_takes_the_line():
+    from pathlib import Path
+
+    # A dishwasher door seen over 13.8 deg (faults hid the rest): the BIC, its rotation term truncated,
+    # prefers the line by 5; the gripper turns with the travel as only a revolute joint turns it.
+    P, Q = load_track(Path(__file__).parent / "data" / "short_arc_dishwasher.txt")
+    est = estimate_articulation(P, Q)
+    assert est.bic["prismatic"] < est.bic["revolute"]
+    assert est.type == "revolute" and est.selection == "orientation"
+    # Measured 2.9 deg from 13.8 deg of arc; in the tracker the door leaf's planes then orient it.
+    assert np.arccos(min(1.0, abs(float(est.axis_direction @ [1.0, 0.0, 0.0])))) < np.radians(4.0)

@@ -8,6 +8,8 @@ import numpy as np
 
 from artisg.articulation.circle import plane_basis
 from artisg.articulation.model_selection import (
+    MAX_RIGID_LINE_SIGMA_RATIO,
+    MAX_TURN_RADIUS,
     MODEL_PARAMETERS,
     MODEL_PARAMETERS_6DOF,
     TravelTurn,
@@ -32,7 +34,8 @@ EXTENT_PERCENTILES = (2.0, 98.0)
 # Poses in the running median through which the opening is measured.
 RANGE_WINDOW = 5
 # How the model was chosen (ArticulationEstimate.selection). "orientation": the long-radius
-# guard fired, but the orientations turn with the travel (model_selection.turns_with_travel);
+# guard fired, or the BIC took the line, but the orientations turn with the travel
+# (model_selection.turns_with_travel);
 # "positions": the BIC chose the rigid revolute motion, but it does not explain the
 # positions (model_selection.positions_refute_rigid); "given": the caller named the type
 # (estimate_articulation's joint_type).
@@ -177,7 +180,8 @@ def estimate_articulation(
     lower BIC wins, except that an arc of very long radius or small swept angle is taken as
     prismatic, unless the orientations turn with the travel, clearly above their scatter, and
     predict the positions about as well as the line does (a short arc seen of a revolute
-    joint: model_selection.turns_with_travel); and that a rigid revolute motion that
+    joint: model_selection.turns_with_travel), which also overrules a BIC that took the line
+    (its rotation term is truncated); and that a rigid revolute motion that
     predicts the positions far worse than the line is not taken, whatever the BIC
     (model_selection.positions_refute_rigid). Method, parameters and measured figures:
     docs/articulation.md.
@@ -232,6 +236,12 @@ def estimate_articulation(
             return _finish(revolute, scores, "orientation", revolute.radius, revolute.swept, slip, True)
         return _finish(prismatic, scores, "long_radius", revolute.radius, revolute.swept, slip, Q is not None)
     chosen = revolute if scores["revolute"] < scores["prismatic"] else prismatic
+    if (chosen is prismatic and rigid is not None and revolute.radius <= MAX_TURN_RADIUS
+            and rigid.sigma <= MAX_RIGID_LINE_SIGMA_RATIO * pris_fit.sigma  # cheap tests first: a drawer fails them
+            and turns_with_travel(_travel_turn(rigid, pris_fit, P[keep], Q[keep]), revolute.radius, rigid.sigma,
+                                  pris_fit.sigma)):
+        # The same orientation evidence as above, where the BIC (its rotation term truncated) took the line.
+        return _finish(revolute, scores, "orientation", revolute.radius, revolute.swept, slip, True)
     if chosen is revolute and rigid is not None and positions_refute_rigid(rigid.sigma, pris_fit.sigma):
         return _finish(prismatic, scores, "positions", revolute.radius, revolute.swept, slip, True)
     return _finish(chosen, scores, "bic", revolute.radius, revolute.swept, slip, Q is not None)
