@@ -25,18 +25,10 @@ KEYS = ("t_err_cm", "theta_err_deg", "d_err_cm")
 
 
 def _job(args):
-    from artisg.eval.tracking_suite import DEMO_SEED_BASE, score_case
-    from artisg.sim.demonstrator import DemoFaults, demonstrate
-    from artisg.sim.scene import build_scene
+    from artisg.eval.tracking_suite import DEMO_SEED_BASE, FAULT_SET, render_case, score_case
 
     case, work_dir, seed_offset = args
-    name = f"{case.index:03d}_{case.family}{case.seed}_{case.element_id.replace('/', '-')}"
-    demo_dir, truth = work_dir / name, work_dir / f"{name}.truth.json"
-    if not (demo_dir / "demo.json").is_file():
-        rng = np.random.default_rng([DEMO_SEED_BASE + seed_offset, case.index, 2])
-        demonstrate(build_scene(case.family, seed=case.seed), demo_dir, element_id=case.element_id, view="dynamic",
-                    rng=rng, faults=DemoFaults.evaluation(), progress=False, truth_path=truth,
-                    sphere_visibility=False)
+    demo_dir, truth = render_case(case, FAULT_SET, work_dir, seed_base=DEMO_SEED_BASE + seed_offset)
     return case, score_case(demo_dir, truth, ["artisg"], seed=case.index)["artisg"]
 
 
@@ -55,7 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", required=True, help="comma-separated Table III case indices (0-19 prismatic, 20-39 "
                                                    "revolute for --n 20)")
     ap.add_argument("--n", type=int, default=20, help="the eval's --n (which case set the indices refer to)")
-    ap.add_argument("--work-dir", required=True, type=Path, help="where the renders are kept (reused if present)")
+    ap.add_argument("--work-dir", required=True, type=Path, help="where the renders are kept (reused if present), "
+                                                                 "in dynamic_faults/ as the eval keeps them")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--seed-offset", type=int, default=99, help="added to the eval's seed base (0 is the eval's own)")
     ap.add_argument("--eval-json", type=Path, help="an `artisg eval tracking --json` output to compare with")

@@ -8,14 +8,13 @@ import numpy as np
 
 from artisg.articulation.circle import plane_basis
 from artisg.articulation.model_selection import (
-    MAX_RIGID_LINE_SIGMA_RATIO,
-    MAX_TURN_RADIUS,
     MODEL_PARAMETERS,
     MODEL_PARAMETERS_6DOF,
     TravelTurn,
     bic,
     is_long_radius,
     positions_refute_rigid,
+    rigid_motion_fits,
     travel_turn,
     turns_with_travel,
 )
@@ -231,20 +230,25 @@ def estimate_articulation(
                       max_radius_ratio=opts.max_radius_ratio, min_swept_angle=opts.min_swept_angle):
         # The BIC cannot overrule the guard for a short arc: its rotation term is truncated
         # at a few rotation sigmas, so a clear turn of a few degrees barely counts there.
-        if rigid is not None and turns_with_travel(_travel_turn(rigid, pris_fit, P[keep], Q[keep]),
-                                                   revolute.radius, rigid.sigma, pris_fit.sigma):
+        if _orientation_turns(rigid, pris_fit, P, Q, keep, revolute.radius):
             return _finish(revolute, scores, "orientation", revolute.radius, revolute.swept, slip, True)
         return _finish(prismatic, scores, "long_radius", revolute.radius, revolute.swept, slip, Q is not None)
     chosen = revolute if scores["revolute"] < scores["prismatic"] else prismatic
-    if (chosen is prismatic and rigid is not None and revolute.radius <= MAX_TURN_RADIUS
-            and rigid.sigma <= MAX_RIGID_LINE_SIGMA_RATIO * pris_fit.sigma  # cheap tests first: a drawer fails them
-            and turns_with_travel(_travel_turn(rigid, pris_fit, P[keep], Q[keep]), revolute.radius, rigid.sigma,
-                                  pris_fit.sigma)):
+    if chosen is prismatic and _orientation_turns(rigid, pris_fit, P, Q, keep, revolute.radius):
         # The same orientation evidence as above, where the BIC (its rotation term truncated) took the line.
         return _finish(revolute, scores, "orientation", revolute.radius, revolute.swept, slip, True)
     if chosen is revolute and rigid is not None and positions_refute_rigid(rigid.sigma, pris_fit.sigma):
         return _finish(prismatic, scores, "positions", revolute.radius, revolute.swept, slip, True)
     return _finish(chosen, scores, "bic", revolute.radius, revolute.swept, slip, Q is not None)
+
+
+def _orientation_turns(rigid: RigidRevoluteFit | None, line: PrismaticFit, P: np.ndarray, Q: np.ndarray | None,
+                       keep: np.ndarray, radius: float) -> bool:
+    """model_selection.turns_with_travel for the poses P (N, 3) [m], Q (N, 4) xyzw thinned by `keep`: the cheap
+    test of the positions first (a drawer fails it), the TravelTurn's Theil-Sen slope only then."""
+    if rigid is None or not rigid_motion_fits(radius, rigid.sigma, line.sigma):
+        return False
+    return turns_with_travel(_travel_turn(rigid, line, P[keep], Q[keep]), radius, rigid.sigma, line.sigma)
 
 
 def _travel_turn(rigid: RigidRevoluteFit, line: PrismaticFit, P: np.ndarray, Q: np.ndarray) -> TravelTurn:

@@ -123,8 +123,15 @@ def turns_with_travel(turn: TravelTurn, radius: float, rigid_sigma: float, line_
     the travel, or (a twist about the pull direction) predicts no travel at all, or (a
     steady yaw) needs a radius of metres.
     """
-    return (turn.turn >= MIN_TRAVEL_TURN and turn.snr >= MIN_TURN_SNR and radius <= MAX_TURN_RADIUS
-            and rigid_sigma <= MAX_RIGID_LINE_SIGMA_RATIO * line_sigma)
+    return (turn.turn >= MIN_TRAVEL_TURN and turn.snr >= MIN_TURN_SNR
+            and rigid_motion_fits(radius, rigid_sigma, line_sigma))
+
+
+def rigid_motion_fits(radius: float, rigid_sigma: float, line_sigma: float) -> bool:
+    """The positions' part of turns_with_travel: the rigid revolute motion explains the positions within
+    MAX_RIGID_LINE_SIGMA_RATIO x the line's residual scale (sigmas [m]) with a radius [m] of at most
+    MAX_TURN_RADIUS. Cheap: a caller can test it before computing the TravelTurn."""
+    return radius <= MAX_TURN_RADIUS and rigid_sigma <= MAX_RIGID_LINE_SIGMA_RATIO * line_sigma
 
 
 def positions_refute_rigid(rigid_sigma: float, line_sigma: float) -> bool:

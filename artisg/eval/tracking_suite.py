@@ -129,8 +129,10 @@ def _demo_paths(work_dir: Path, case: TrackingCase, condition: str) -> tuple[Pat
     return folder / case.name, folder / f"{case.name}.truth.json"
 
 
-def render_case(case: TrackingCase, condition: str, work_dir: Path) -> tuple[Path, Path]:
-    """Demonstrate `case` under `condition` (a view, or FAULT_SET) unless already in `work_dir`."""
+def render_case(case: TrackingCase, condition: str, work_dir: Path,
+                seed_base: int = DEMO_SEED_BASE) -> tuple[Path, Path]:
+    """Demonstrate `case` under `condition` (a view, or FAULT_SET) unless already in `work_dir`; another
+    `seed_base` draws another person's walk and hand (bench/bench_fault_holdout.py)."""
     from artisg.sim.demonstrator import DemoFaults, demonstrate
     from artisg.sim.scene import build_scene
 
@@ -141,7 +143,7 @@ def render_case(case: TrackingCase, condition: str, work_dir: Path) -> tuple[Pat
     view = "dynamic" if condition == FAULT_SET else condition
     faults = DemoFaults.evaluation() if condition == FAULT_SET else DemoFaults()
     condition_index = (*VIEWS, FAULT_SET).index(condition)
-    rng = np.random.default_rng([DEMO_SEED_BASE, case.index, condition_index])
+    rng = np.random.default_rng([seed_base, case.index, condition_index])
     scene = build_scene(case.family, seed=case.seed)
     demonstrate(scene, demo_dir, element_id=case.element_id, view=view, rng=rng, faults=faults,
                 progress=False, truth_path=truth_path, sphere_visibility=False)

@@ -218,14 +218,11 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
         keep = (np.abs(a - frame.a_tip) < LEAF_HALF_WIDTH_M) & (rho > r_lo) & (rho < r_hi)
         return x[keep], c[keep]
 
-    def cut(k: int) -> np.ndarray:
-        return band(k)[1]
-
     # Refer the leaf to the tip: leaf angle minus tip angle over the last measured frames.
     offsets = []
     for k in m[-REFERENCE_FRAMES:]:
         tip_angle = frame.angle(tips_world[k])
-        found = leaf_line(cut(int(k)), tip_angle, rng, math.radians(REFERENCE_WEDGE_DEG))
+        found = leaf_line(band(int(k))[1], tip_angle, rng, math.radians(REFERENCE_WEDGE_DEG))
         if found is not None:
             offsets.append(float(_wrap(found[0] - tip_angle)))
     # Where the leaf is not seen there (a gripper or a hand in front of it), the tip is taken to lie on

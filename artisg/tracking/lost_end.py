@@ -166,8 +166,4 @@ def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float,
         leaf = follow(estimate, m, lost, rate)
         followed, axis_point, axis_direction = leaf.turn_rad, leaf.axis_point, leaf.axis_direction
     T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate, axis_direction)
-
-    def as_array(v):
-        return None if v is None else np.asarray(v, float)
-
-    return LostEnd(T, int(lost.sum()), as_array(axis_point), as_array(axis_direction))
+    return LostEnd(T, int(lost.sum()), axis_point, axis_direction)

@@ -147,22 +147,27 @@ class TrackResult:
         full grasped path is `grasped_trajectory()`.
 
         Raises TrackingError with fewer than 3 such frames."""
-        measured = np.flatnonzero(self.grasped & (self.status == STATUS_MEASURED))
-        if len(measured) < 3:
-            raise TrackingError(f"{len(measured)} measured grasped frame(s): estimating a joint needs at least 3")
+        measured = np.flatnonzero(self._measured_grasped())
         keep = self.grasped.copy()
         keep[: measured[0]] = False
         keep[measured[-1] + 1:] = False
-        tr = self.trajectory
-        return Trajectory(tr.t[keep], tr.poses[keep], tr.quality[keep])
+        return self._frames(keep)
 
     def measured_trajectory(self) -> Trajectory:
         """The grasped frames with a measurement (status "measured"), nothing bridged or predicted.
 
         Raises TrackingError with fewer than 3 such frames."""
+        return self._frames(self._measured_grasped())
+
+    def _measured_grasped(self) -> np.ndarray:
+        """bool (N,): the grasped frames with a measurement. Raises TrackingError with fewer than 3."""
         keep = self.grasped & (self.status == STATUS_MEASURED)
         if keep.sum() < 3:
             raise TrackingError(f"{int(keep.sum())} measured grasped frame(s): estimating a joint needs at least 3")
+        return keep
+
+    def _frames(self, keep: np.ndarray) -> Trajectory:
+        """The trajectory at the frames `keep` (bool (N,)) selects."""
         tr = self.trajectory
         return Trajectory(tr.t[keep], tr.poses[keep], tr.quality[keep])
 
@@ -171,8 +176,7 @@ class TrackResult:
         g = self.grasped
         if g.sum() < 2:
             raise TrackingError(f"{int(g.sum())} grasped frame(s): a grasped trajectory needs at least 2")
-        tr = self.trajectory
-        return Trajectory(tr.t[g], tr.poses[g], tr.quality[g])
+        return self._frames(g)
 
 
 def _disambiguate_single_markers(t, T_meas, cov, alternatives: dict[int, list[np.ndarray]],
@@ -313,7 +317,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
 def _completed_on_joint(result: TrackResult, T_world_tip: np.ndarray, joint: ArticulationEstimate,
                         opts: TrackOptions, follow=None) -> tuple[np.ndarray, ArticulationEstimate]:
     """The smoothed tip poses T_world_tip (N, 4, 4) with the grasp's gaps bridged and its lost end predicted on
-    `joint` (as `opts` asks; `follow` follows the door leaf, see complete_lost_end), and the joint with
+    `joint` (as `opts` asks; `follow`, if any, follows the door leaf: see complete_lost_end), and the joint with
     what the leaf showed of its axis and the opening the completed grasp reaches as its range."""
     t = result.trajectory.t
     measured = result.status == STATUS_MEASURED
@@ -322,7 +326,7 @@ def _completed_on_joint(result: TrackResult, T_world_tip: np.ndarray, joint: Art
         T_final, _ = fill_gaps(t, T_final, result.grasped & measured, joint)
     if opts.complete_lost_end:
         end = complete_lost_end(t, T_final, result.grasped, measured, joint, opts.filter.velocity_tau_s,
-                                follow if opts.follow_leaf else None)
+                                follow)
         T_final = end.T_world_tip
         if end.axis_point is not None:  # the leaf's lines place the axis better than a short arc's radius
             joint = replace(joint, axis_point=end.axis_point)
