@@ -23,7 +23,11 @@ axis makes, is replaced by the fit.
 A demonstration's tail can be lost too: the poses under a drop-down oven door, tracked poorly, fall below
 the retargeting's quality floor, and the kept path ends at 43 deg of a 60 deg opening (74 %, below the
 task's 80 %). The articulation was estimated from the whole track; ``extend_to_range`` carries the last
-kept pose on along it (turned about the axis, or slid along it) to the articulation's range.
+kept pose on along it (turned about the axis, or slid along it) to the articulation's range. A range the
+demonstration itself does not show is suspect, so the carried part is capped (MAX_EXTENSION_FRACTION),
+counted from what the demonstration shows: where the tracker completed a lost end on the joint (the
+hand under a dishwasher door, 40-65 % of the swing out of the camera's sight), its predicted poses
+show the whole opening, and the kept path is carried on to all of it.
 """
 
 from __future__ import annotations
@@ -44,8 +48,8 @@ BUMP_FIT_ITERATIONS = 10
 # A path short of the articulation's range by more than this is extended (revolute [rad], prismatic [m]) ...
 MIN_MISSING_RAD = np.radians(2.0)
 MIN_MISSING_M = 0.01
-# ... by at most this share of the range: more than that is not a lost tail but a demonstration that does not
-# fit its articulation.
+# ... by at most this share of the range beyond what the demonstration shows, its predicted poses included: more
+# than that is not a lost tail but a demonstration that does not fit its articulation.
 MAX_EXTENSION_FRACTION = 0.4
 
 
@@ -140,18 +144,19 @@ def opening_along(T_world_tip: np.ndarray, art: Articulation) -> np.ndarray:
 
 
 def extend_to_range(T_world_tip: np.ndarray, art: Articulation | None, *, spacing_m: float,
-                    max_fraction: float = MAX_EXTENSION_FRACTION) -> tuple[np.ndarray, float]:
+                    max_fraction: float = MAX_EXTENSION_FRACTION, shown: float = 0.0) -> tuple[np.ndarray, float]:
     """The pull (M, 4, 4) carried on past its last pose along the articulation to ``art.range``, in steps of
     about ``spacing_m`` at the grasp point; returns (poses (M', 4, 4), the opening added [rad or m]). Unchanged
     without an articulation, when the path already reaches the range (within MIN_MISSING_RAD or
-    MIN_MISSING_M), or when more than ``max_fraction`` of the range is missing."""
+    MIN_MISSING_M), or when more than ``max_fraction`` of the range is missing beyond ``shown``: the opening
+    the whole demonstration reaches, its predicted poses included [rad or m] (opening_along)."""
     T = np.asarray(T_world_tip, dtype=float)
     if art is None or art.range <= 0 or len(T) < 2:
         return T, 0.0
     reached = float(opening_along(T, art).max())
     missing = float(art.range) - reached
     if missing <= (MIN_MISSING_RAD if art.type == "revolute" else MIN_MISSING_M) \
-            or missing > max_fraction * float(art.range):
+            or float(art.range) - max(reached, float(shown)) > max_fraction * float(art.range):
         return T, 0.0
     a = np.asarray(art.axis_direction, dtype=float)
     a = a / np.linalg.norm(a)

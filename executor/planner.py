@@ -29,12 +29,12 @@ from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFo
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
-from executor.path_repair import extend_to_range, repair_bumps, repair_glitches
+from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
 from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
-                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pull_path,
-                               truncate_path)
+                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pose_matrix,
+                               pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
@@ -74,6 +74,11 @@ GENERATED_OPENING_CAP_RAD = 1.2
 # Fractions of the pull tried in turn when the whole opening is unreachable: success asks for 80 % of the
 # demonstrated opening, so 0.9 still leaves room for the execution's tracking losses.
 OPENING_FRACTIONS = (1.0, 0.9)
+# Tried last (executor.stances, after a second stance): the end of a drop-down door's swing puts the hand under
+# the leaf a hand's length above the floor, its approach pointing up (a dishwasher at 78 deg: the tip 0.18 m up),
+# where no base of the grids reaches. Over the 13 dishwashers and ovens of the 100 rollout cases whose whole
+# opening no base reached, the furthest planned was 0.75-0.9 of it.
+LAST_RESORT_FRACTIONS = (0.875, 0.85, 0.825, 0.8, 0.775, 0.75, 0.7)
 FRONT_FIT_POINTS = 5000  # parent points the grasp frame's front-face fit uses (a stride subsample)
 # A hook grasp starts its pull slowly over the fingers' play in the pocket (6 mm each side in the catalogue's
 # 30 mm recessed pull, plus the demonstrated grasp's lateral error) [m]: at 0.02 m/s the fingers meet the
@@ -262,7 +267,8 @@ def full_pull(graph: SceneGraph, el: ElementNode, method: str, cfg: PlannerConfi
     pull, art, opening = _pull_tip(graph, el, method, cfg, travel_m)
     kept, added = pull, 0.0
     if method == "memory":
-        pull, added = extend_to_range(pull, art, spacing_m=cfg.spacing_m)
+        shown = 0.0 if art is None else float(opening_along(pose_matrix(el.trajectory.poses), art).max())
+        pull, added = extend_to_range(pull, art, spacing_m=cfg.spacing_m, shown=shown)
     return pull, art, opening, kept, added
 
 
@@ -474,7 +480,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
               rng: np.random.Generator | None = None, seed: int = 0, encoder: TextEncoder | None = None,
               config: PlannerConfig | None = None, element_id: str | None = None,
               travel_m: float | None = None, span: tuple[float, float] = (0.0, 1.0),
-              extra_boxes: Sequence[ObstacleBox] = (), stow_boxes: Sequence[ObstacleBox] | None = None) -> OpenPlan:
+              extra_boxes: Sequence[ObstacleBox] = (), stow_boxes: Sequence[ObstacleBox] | None = None,
+              kept_fallback: bool = True) -> OpenPlan:
     """Plan the Panda's motion to open the element ``target`` names.
 
     Args:
@@ -497,6 +504,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         stow_boxes: None, or end with a "stow" move back to the start pose (before the base drives on),
             kept clear of the graph's boxes, ``extra_boxes`` and these (the door as this plan leaves it);
             where that move collides, the plan ends at the retreat as usual.
+        kept_fallback: where the pull was completed along its articulation (path_repair.extend_to_range), try
+            the demonstrated pull as kept after every fraction of the completed one (False: do not).
 
     Raises:
         TargetNotFound, AmbiguousTarget: retrieval failed.
@@ -544,7 +553,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         paths = [(path_span(pull_full, float(span[0]), float(span[1])), 1.0, float(span[1]) - float(span[0]))]
     else:
         paths = [(pull_full, f, f) for f in cfg.opening_fractions]
-        if added:
+        if added and kept_fallback:
             paths.append((pull_kept, 1.0, 1.0 - added / art.range))
     attempts = [(path, f, of, r) for path, f, of in paths for r in retreats]
     for path, truncate_fraction, fraction, retreat_m in attempts:

@@ -18,6 +18,10 @@ anything moves: the column's footprint and the stowed arm stay clear of the furn
 Only for side-hinged doors (a vertical axis): a drop-down door's leaf is no upright box and its swing
 leaves no room to step along. Everything comes from the graph (the element's articulation and trajectory,
 the objects' points); nothing from the simulator.
+
+Where neither opens the whole door, one stance plans a shorter part of it (LAST_RESORT_FRACTIONS of the
+planner), and last the demonstrated pull as kept, without the part its articulation completed: the end of
+a drop-down door's swing is out of every base's reach.
 """
 
 from __future__ import annotations
@@ -34,8 +38,8 @@ from executor.execute import ExecutionReport, execute
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
-from executor.planner import (APPROACH_CLEARANCE_M, OpenPlan, PlannerConfig, door_extent, full_pull, plan_open,
-                              resolve_element)
+from executor.planner import (APPROACH_CLEARANCE_M, LAST_RESORT_FRACTIONS, OpenPlan, PlannerConfig, door_extent,
+                              full_pull, plan_open, resolve_element)
 from executor.retarget import path_span
 from executor.robot_interface import MobileBase, RobotInterface, drive_pose, yaw_change_rad
 from executor.sweep import DOOR_EDGE_MARGIN_M
@@ -175,22 +179,41 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
         kwargs: passed to plan_open (q_start, encoder, rng).
 
     Raises:
-        what plan_open raises for the single stance, when no split opens the door either (and at once for
-        retrieval, input and limit errors).
+        what plan_open raises for the single stance, when neither a split nor a shorter opening plans (and at
+        once for retrieval, input and limit errors).
     """
     cfg = config or PlannerConfig()
     try:
         return StancePlan((plan_open(graph, target, method=method, seed=seed, config=cfg, element_id=element_id,
-                                     travel_m=travel_m, **kwargs),))
+                                     travel_m=travel_m, kept_fallback=False, **kwargs),))
     except FAILURES as exc:
         single_failure = exc
     element_id = resolve_element(graph, target, method=method, encoder=kwargs.get("encoder"),
                                  element_id=element_id).element_id
-    pull, art, *_ = full_pull(graph, graph.elements[element_id], method, cfg, travel_m)
-    if art is None or art.type != "revolute" or abs(art.axis_direction[2]) < math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):
-        raise single_failure
-    boxes = obstacle_boxes(graph)
+    pull, art, _, _, added = full_pull(graph, graph.elements[element_id], method, cfg, travel_m)
     kwargs.pop("rng", None)
+    if art is not None and art.type == "revolute" \
+            and abs(art.axis_direction[2]) >= math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):
+        two = _two_stances(graph, target, method, seed, cfg, element_id, travel_m, splits, pull, art, kwargs)
+        if two is not None:
+            return two
+    # Last, one stance again: a shorter part of the opening, then the demonstrated pull as kept.
+    lower = tuple(f for f in LAST_RESORT_FRACTIONS if f < min(cfg.opening_fractions))
+    if not lower and not added:
+        raise single_failure
+    try:
+        return StancePlan((plan_open(graph, target, method=method, seed=seed, element_id=element_id,
+                                     config=replace(cfg, opening_fractions=lower or (min(cfg.opening_fractions),)),
+                                     travel_m=travel_m, **kwargs),))
+    except FAILURES:
+        raise single_failure from None
+
+
+def _two_stances(graph: SceneGraph, target: str, method: str, seed: int, cfg: PlannerConfig, element_id: str,
+                 travel_m: float | None, splits: tuple[float, ...], pull: np.ndarray, art, kwargs: dict
+                 ) -> StancePlan | None:
+    """The first split (module doc) whose two stances both plan and whose drive is clear; None if none."""
+    boxes = obstacle_boxes(graph)
     for split in splits:
         first_part = path_span(pull, 0.0, split)
         leaf = door_leaf_box(graph, element_id, first_part[-1], art.axis_point, art.axis_direction)
@@ -208,7 +231,7 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
         if clearance < 0:
             continue
         return StancePlan((first, second), float(split), float(clearance))
-    raise single_failure
+    return None
 
 
 def execute_stances(plan: StancePlan, robot: RobotInterface, **kwargs) -> ExecutionReport:

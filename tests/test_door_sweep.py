@@ -199,3 +199,8 @@ def test_a_lost_tail_is_completed_along_the_articulation():
     assert extend_to_range(T, full, spacing_m=SPACING_M)[1] == 0.0
     far = Articulation("revolute", HINGE, Z, range=np.radians(120.0))
     assert extend_to_range(T, far, spacing_m=SPACING_M)[1] == 0.0
+    # ... unless the demonstration's predicted poses show it (the tracker completed a lost end on the joint):
+    # then the cap counts from there.
+    T_far, added_far = extend_to_range(T, far, spacing_m=SPACING_M, shown=np.radians(110.0))
+    assert added_far == pytest.approx(np.radians(120.0) - angles[-1])
+    assert opening_along(T_far, far)[-1] == pytest.approx(np.radians(120.0))

@@ -171,6 +171,7 @@ def test_both_stances_are_recorded_on_one_timeline(fridge_memory, tmp_path):
 def test_a_bolted_arm_refuses_a_two_stance_plan_before_moving(fridge_memory):
     from artisg.sim.franka_world import FrankaSimWorld
     from executor.errors import Unreachable
+    from executor.planner import LAST_RESORT_FRACTIONS
     from executor.stances import execute_stances, plan_open_in_stances
 
     case, scene, graph = fridge_memory
@@ -180,5 +181,10 @@ def test_a_bolted_arm_refuses_a_two_stance_plan_before_moving(fridge_memory):
     with pytest.raises(InputError, match="mobile base"):
         execute_stances(plan, bolted)
     assert bolted.data.time == 0.0  # nothing moved
-    with pytest.raises(Unreachable):  # a bolted arm plans one stance only
-        plan_open_in_stances(graph, case.target, method="memory", seed=0, splits=())
+    # A bolted arm plans one stance only: the part of the opening it reaches (a last-resort fraction), or none.
+    try:
+        bolted_plan = plan_open_in_stances(graph, case.target, method="memory", seed=0, splits=())
+    except Unreachable:
+        return
+    assert len(bolted_plan.stances) == 1
+    assert bolted_plan.opening_fraction in LAST_RESORT_FRACTIONS
