@@ -55,8 +55,9 @@ def _tip(angle: float) -> np.ndarray:
     return AXIS_P + HANDLE_RADIUS_M * along + HANDLE_STANDOFF_M * normal
 
 
-def _depth(T_world_cam: np.ndarray, angle: float) -> np.ndarray:
-    """Planar depth [m] of the leaf (a rectangle through the hinge line) and the floor z = 0."""
+def _depth(T_world_cam: np.ndarray, angle: float, face_offset_m: float = 0.0) -> np.ndarray:
+    """Planar depth [m] of the leaf (a rectangle whose face lies `face_offset_m` from the hinge line, on the
+    camera's side) and the floor z = 0."""
     v, u = np.mgrid[0:H, 0:W]
     rays_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], axis=-1)
     R, o = T_world_cam[:3, :3], T_world_cam[:3, 3]
@@ -66,7 +67,7 @@ def _depth(T_world_cam: np.ndarray, angle: float) -> np.ndarray:
         z_floor = -o[2] / rays[..., 2]
         depth = np.where(z_floor > 0, z_floor, depth)
         along, normal = _leaf_frame(angle)
-        z_leaf = ((AXIS_P - o) @ normal) / (rays @ normal)
+        z_leaf = ((AXIS_P + face_offset_m * normal - o) @ normal) / (rays @ normal)
         hit = o + z_leaf[..., None] * rays - AXIS_P
         on = (z_leaf > 0) & (np.abs(hit @ AXIS_U) < LEAF_HALF_WIDTH_M) & (hit @ along > 0) & (hit @ along < LEAF_LENGTH_M)
         depth = np.where(on & (z_leaf < depth), z_leaf, depth)
@@ -74,7 +75,7 @@ def _depth(T_world_cam: np.ndarray, angle: float) -> np.ndarray:
     return depth.astype(np.float32)
 
 
-def _scene(rng):
+def _scene(rng, face_offset_m: float = 0.0, tip_noise_m: float = 0.0):
     # A person-height camera 1.1 m in front of the door (-y), looking down at it.
     eye = np.array([0.15, -1.1, 1.5])
     target = np.array([0.0, -0.2, 0.35])
@@ -87,9 +88,9 @@ def _scene(rng):
     angles = np.array([_leaf_angle(k) for k in range(n)])
     frames = []
     for a in angles:
-        d = _depth(T_world_cam, a)
+        d = _depth(T_world_cam, a, face_offset_m)
         frames.append(_Frame(d + rng.normal(0.0, 0.002, d.shape).astype(np.float32)))
-    tips = np.array([_tip(a) for a in angles])
+    tips = np.array([_tip(a) for a in angles]) + rng.normal(0.0, tip_noise_m, (n, 3))
     measured = np.arange(n) < N_MEASURED
     return frames, np.repeat(T_world_cam[None], n, axis=0), t, measured, ~measured, tips, angles
 
@@ -104,7 +105,8 @@ def test_leaf_is_followed_through_the_lost_end():
     true_turn = angles - angles[N_MEASURED - 1]
     err = np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found]))
     assert err.max() < TURN_TOL_DEG, err.max()
-    assert leaf.axis_point is None  # the given axis is right: kept
+    r = leaf.axis_point - AXIS_P  # the given axis is right: the planes and tips place it there too
+    assert np.linalg.norm(r - (r @ AXIS_U) * AXIS_U) < AXIS_TOL_M
 
 
 def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
@@ -120,10 +122,42 @@ def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
     assert found[lost].mean() > 0.8
     true_turn = angles - angles[N_MEASURED - 1]
     assert np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found])).max() < 1.5 * TURN_TOL_DEG
-    # An axis fitted to a long arc is trusted over the lines' meeting point (which a face's offset biases).
+    # An axis fitted to a long arc is not re-placed where the lines meet (which a face's offset biases) for the
+    # second pass; the planes and the tips still place it.
     kept = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate,
                        swept_rad=np.radians(REPLACE_MAX_SWEPT_DEG + 5.0))
-    assert kept.axis_point is None
+    r = kept.axis_point - AXIS_P
+    assert np.linalg.norm(r - (r @ AXIS_U) * AXIS_U) < AXIS_TOL_M
+
+
+FACE_OFFSET_M = 0.04  # a dishwasher's outer face from its hinge line (the hold-out fit found 4.4 cm)
+TIP_NOISE_M = 0.003  # tracked tip noise per axis [m]
+AXIS_OFFSET_TOL_M = 0.01  # planes + tips vs the true hinge, face offset and noisy tips (measured: 5.5 mm)
+
+
+def test_planes_and_tips_place_an_axis_whose_face_is_off_the_hinge():
+    """The leaf's face 4 cm off the hinge line: its lines meet 4 cm off it, but each plane lies the same
+    distance from the hinge and the tips the same radius, so the two together place it."""
+    from artisg.tracking.leaf_follow import _AxisFrame, _intersection, _planes_tips_point
+
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(4), FACE_OFFSET_M, TIP_NOISE_M)
+    rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
+    wrong = AXIS_P + np.array([0.0, 0.0, 0.06])  # 6 cm along the leaf: a short arc's radius
+    leaf = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, wrong, AXIS_U, rate_rad_s=rate,
+                       swept_rad=np.radians(REPLACE_MAX_SWEPT_DEG + 5.0))
+    r = leaf.axis_point - AXIS_P
+    err = float(np.linalg.norm(r - (r @ AXIS_U) * AXIS_U))
+    assert err < AXIS_OFFSET_TOL_M, err
+    # Where the face's lines meet is off by about the face's offset, and the tips alone (a 6 deg arc) say
+    # nothing of the radius: neither alone places it.
+    frame = _AxisFrame(AXIS_P, AXIS_U, tips[N_MEASURED - 1])
+    lines = []
+    for k in range(N_MEASURED, N_MEASURED + N_LOST, 5):
+        along, normal = _leaf_frame(angles[k])
+        q = AXIS_P + FACE_OFFSET_M * normal + 0.3 * along
+        lines.append((math.atan2(along @ frame.e2, along @ frame.e1), frame.coordinates(q[None])[1][0]))
+    assert np.linalg.norm(_intersection(lines)) > 0.5 * FACE_OFFSET_M
+    assert _planes_tips_point({}, T_wc[:, :3, 3], tips[measured], frame) is None
 
 
 def test_leaf_planes_orient_an_axis_a_short_arc_tilted():

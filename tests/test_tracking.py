@@ -382,3 +382,26 @@ def test_track_command_writes_a_track_that_estimate_reads(rendered, tmp_path, ca
     est = estimate_track_file(out)
     assert est.type == doc["articulation"]["type"] and est.n_poses == 60
     assert not list(tmp_path.glob(".door.txt.*"))  # written atomically, no temporary left
+
+
+def test_single_marker_sightings_after_a_hide_are_not_the_span_s_end():
+    """The sphere going under a drop-down door after a hide: three single-marker sightings 2-3 cm off ended
+    the measured span, and the lost end started from the last. They are predicted frames instead; a single
+    marker right after good measurements, or followed by a good one, is kept."""
+    from artisg.tracking.tracker import STATUS_MEASURED, STATUS_PREDICTED, WEAK_SIGHTING_GAP_S, _weak_sightings
+
+    n = 60
+    t = np.arange(n) / 30.0
+    grasped = np.ones(n, bool)
+
+    def pattern(s: str):
+        status = np.array([STATUS_MEASURED if c in "Mm" else STATUS_PREDICTED for c in s.ljust(n, ".")])
+        markers = np.array([3 if c == "M" else 1 if c == "m" else 0 for c in s.ljust(n, ".")])
+        return _weak_sightings(t, status, markers, grasped)
+
+    gap = "." * int(np.ceil(WEAK_SIGHTING_GAP_S * 30.0))
+    weak = pattern("M" * 20 + gap + "m..m..m")
+    assert np.flatnonzero(weak).tolist() == [20 + len(gap), 23 + len(gap), 26 + len(gap)]
+    assert not pattern("M" * 20 + "m" + "." * 20).any()  # no hide between: kept
+    assert np.flatnonzero(pattern("M" * 20 + "m" + gap + "m")).tolist() == [21 + len(gap)]  # only after the hide
+    assert not pattern("M" * 20 + gap + "m..M").any()  # a good measurement after them: kept

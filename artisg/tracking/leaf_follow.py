@@ -30,7 +30,9 @@ turns the last measured tip pose about the axis. A frame where too few points li
 
 An axis fitted to a short arc has a good direction and a poor radius; the leaf's lines, which all
 pass near the true hinge line, then miss it by centimetres, and the axis is re-placed where they
-meet (follow_leaf). Only depth images and the track are read: no scene or ground truth.
+meet for the second pass (follow_leaf). The leaf's planes found in that pass give the axis its
+direction (the one they all contain) and, with the measured tips, its place (_planes_tips_point).
+Only depth images and the track are read: no scene or ground truth.
 """
 
 from __future__ import annotations
@@ -179,19 +181,20 @@ def _distance(line: tuple[float, np.ndarray], q: np.ndarray) -> float:
     return abs(float((c - q) @ np.array([-math.sin(angle), math.cos(angle)])))
 
 
-def _leaf_plane_normal(x: np.ndarray, c: np.ndarray, line: tuple[float, np.ndarray]) -> np.ndarray | None:
-    """Unit normal (3,) of the leaf's plane through the world points x (n, 3) [m] of a frame's radius band
-    (their cross-section positions c (n, 2)) near the leaf's `line` there; None with too few points."""
+def _leaf_plane(x: np.ndarray, c: np.ndarray, line: tuple[float, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The leaf's plane through the world points x (n, 3) [m] of a frame's radius band (their cross-section
+    positions c (n, 2)) near the leaf's `line` there: (unit normal (3,), a point on it (3,) [m]); None with
+    too few points."""
     angle, q = line
     y = x[np.abs((c - q) @ np.array([-math.sin(angle), math.cos(angle)])) < LINE_INLIER_M]
-    normal = None
+    plane = None
     for _ in range(PLANE_REFITS + 1):
         if len(y) < MIN_LEAF_POINTS:
-            return normal
+            return plane
         centre = y.mean(axis=0)
-        normal = np.linalg.svd(y - centre, full_matrices=False)[2][2]
-        y = x[np.abs((x - centre) @ normal) < PLANE_INLIER_M]
-    return normal
+        plane = (np.linalg.svd(y - centre, full_matrices=False)[2][2], centre)
+        y = x[np.abs((x - centre) @ plane[0]) < PLANE_INLIER_M]
+    return plane
 
 
 def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: float,
@@ -199,7 +202,8 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
                  ) -> tuple[np.ndarray, dict[int, tuple[float, np.ndarray]], dict[int, np.ndarray]]:
     """One follow of the leaf about the axis (point, direction), `points(k)` giving frame k's world
     points (n, 3) [m]: (turn (N,) [rad], NaN where not found; the leaf line found per frame, in this
-    axis's cross-section; with `planes`, the leaf plane's world normal (3,) per frame where found)."""
+    axis's cross-section; with `planes`, the leaf's plane per frame where found: its world normal (3,), turned
+    to the side the leaf turns towards, and a point on it (3,) [m])."""
     rng = np.random.default_rng(seed)
     n = len(t)
     turn = np.full(n, np.nan)
@@ -209,7 +213,7 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
     r_lo = LEAF_MIN_RADIUS_FRACTION * frame.radius
     r_hi = frame.radius + LEAF_RADIUS_MARGIN_M
 
-    normals: dict[int, np.ndarray] = {}
+    planes_found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def band(k: int) -> tuple[np.ndarray, np.ndarray]:
         x = points(k)
@@ -243,9 +247,11 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
         if found is None:
             continue
         if planes:
-            normal = _leaf_plane_normal(x, c, found)
-            if normal is not None:
-                normals[int(k)] = normal
+            plane = _leaf_plane(x, c, found)
+            if plane is not None:
+                # The leaf's side that faces the way it turns: the normal of a face is signed by it.
+                side = math.cos(found[0]) * frame.e2 - math.sin(found[0]) * frame.e1
+                planes_found[int(k)] = (plane[0] if plane[0] @ side >= 0 else -plane[0], plane[1])
         new = expected + float(_wrap(found[0] - offset - expected))
         history.append((float(t[k]), new))
         recent = [h for h in history if h[0] >= float(t[k]) - RATE_WINDOW_S]
@@ -255,7 +261,7 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
         angle, t_prev = new, float(t[k])
         turn[k] = new
         lines[int(k)] = found
-    return turn, lines, normals
+    return turn, lines, planes_found
 
 
 def _planes_axis(normals: dict[int, np.ndarray], frame: "_AxisFrame") -> np.ndarray | None:
@@ -274,6 +280,40 @@ def _planes_axis(normals: dict[int, np.ndarray], frame: "_AxisFrame") -> np.ndar
     if math.degrees(math.acos(min(1.0, float(u @ frame.u)))) > MAX_PLANE_TILT_DEG:
         return None
     return u
+
+
+def _planes_tips_point(planes: dict[int, tuple[np.ndarray, np.ndarray]], cameras_world: np.ndarray,
+                       tips_world: np.ndarray, frame: "_AxisFrame") -> np.ndarray | None:
+    """The axis point (3,) [m] that the leaf's planes and the measured tips place together, on `frame`'s axis
+    direction; None with too few planes, too alike, or too few tips.
+
+    In the cross-section, a face of the leaf lies a fixed distance s from the hinge, whatever the angle
+    (n . (q - c) = s for its normal n and a point q on it), and the tips lie on a circle about it
+    (2 p . c - k = |p|^2, k = |c|^2 - R^2): linear in the hinge c, k and one s for each face seen (the side
+    the camera is on says which). A short arc fixes c across the leaf and leaves its radius loose; the planes
+    fix c along the leaf (their normals turn) and leave across it loose (their offsets s): together both."""
+    if len(planes) < MIN_AXIS_LINES or len(tips_world) < 3:
+        return None
+    ks = list(planes)
+    n3 = np.array([planes[k][0] for k in ks])
+    q3 = np.array([planes[k][1] for k in ks])
+    _, q = frame.coordinates(q3)
+    n = np.column_stack([n3 @ frame.e1, n3 @ frame.e2])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    if math.degrees(float(np.ptp(np.unwrap(np.arctan2(n[:, 1], n[:, 0]))))) < MIN_PLANE_SPREAD_DEG:
+        return None
+    face = np.einsum("ij,ij->i", n3, cameras_world[ks] - q3) >= 0  # the face on the normal's side is seen
+    faces = [f for f in (True, False) if np.any(face == f)]
+    _, p = frame.coordinates(np.asarray(tips_world, float))
+    radius = float(np.median(np.hypot(p[:, 0], p[:, 1])))
+    A_planes = np.column_stack([n, np.zeros(len(n))] + [(face == f).astype(float) for f in faces])
+    A_tips = np.column_stack([2.0 * p, -np.ones(len(p))] + [np.zeros(len(p)) for _ in faces]) / (2.0 * radius)
+    b = np.concatenate([np.einsum("ij,ij->i", n, q), np.einsum("ij,ij->i", p, p) / (2.0 * radius)])
+    sol = np.linalg.lstsq(np.vstack([A_planes, A_tips]), b, rcond=None)[0]
+    c = sol[:2]
+    if float(np.hypot(c[0], c[1])) > LEAF_AXIS_OFFSET_MAX_M:
+        return None
+    return frame.p + c[0] * frame.e1 + c[1] * frame.e2
 
 
 def _replaced_axis(lines: dict[int, tuple[float, np.ndarray]], frame: "_AxisFrame") -> np.ndarray | None:
@@ -300,8 +340,8 @@ class LeafFollow:
     Attributes:
         turn_rad: (N,) the tip's turn about the axis since the last measured frame, at each lost frame
             where the leaf was found (sign as artisg.tracking.lost_end.joint_coordinate); NaN elsewhere.
-        axis_point: (3,) [m] the axis re-placed where the leaf's lines meet (same direction as the
-            fitted axis), or None where they were too few or too alike to say.
+        axis_point: (3,) [m] the axis re-placed by the leaf's planes and the measured tips together
+            (_planes_tips_point), else where the leaf's lines meet; None where neither was enough to say.
         axis_direction: (3,) unit, the axis direction all the leaf planes found contain (signed as the
             fitted one), or None where they were too few or too alike to say.
     """
@@ -341,6 +381,10 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
     The second pass also fits each found leaf's plane in 3D (the band's points near its line, refitted
     PLANE_REFITS times), and the axis direction is the one all those planes contain (_planes_axis):
     an arc of 10-20 deg fixes it to a degree or two, a leaf followed over 30-50 deg to a tenth.
+    With that direction, the planes and the measured tips place the axis together
+    (_planes_tips_point), whatever the arc: each face lies a fixed distance from the hinge and the
+    tips a fixed radius. That is the axis point returned where there are MIN_AXIS_LINES planes or
+    more, spread over MIN_PLANE_SPREAD_DEG or more.
     """
     n = len(t)
     m = np.flatnonzero(measured)
@@ -362,8 +406,15 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
     if math.degrees(abs(swept_rad)) < REPLACE_MAX_SWEPT_DEG:
         axis_point = _replaced_axis(lines, _AxisFrame(point, direction, tips_world[int(m[-1])]))
     about = np.asarray(point, float) if axis_point is None else axis_point
-    turn, _, normals = follow(about, LEAF_WEDGE_DEG, planes=True)
-    return LeafFollow(turn, axis_point, _planes_axis(normals, _AxisFrame(about, direction, tips_world[int(m[-1])])))
+    turn, _, planes = follow(about, LEAF_WEDGE_DEG, planes=True)
+    frame = _AxisFrame(about, direction, tips_world[int(m[-1])])
+    normals = {k: v[0] for k, v in planes.items()}
+    axis_direction = _planes_axis(normals, frame)
+    oriented = _AxisFrame(about, direction if axis_direction is None else axis_direction, tips_world[int(m[-1])])
+    fitted = _planes_tips_point(planes, np.asarray(T_world_cam)[:, :3, 3], tips_world[m], oriented)
+    if fitted is not None:
+        axis_point = fitted
+    return LeafFollow(turn, axis_point, axis_direction)
 
 
 __all__ = ["LeafFollow", "follow_leaf", "leaf_line"]

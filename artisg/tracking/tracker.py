@@ -38,6 +38,11 @@ class TrackingError(ArtisgError):
     """A demonstration cannot be tracked (e.g. the sphere is never seen)."""
 
 
+# Single-marker sightings after a hide of at least this [s], with no better measurement after them, are not
+# measurements the joint or the lost end can start from (see track_demo).
+WEAK_SIGHTING_GAP_S = 0.2
+
+
 @dataclass(frozen=True)
 class TrackOptions:
     """How track_demo works.
@@ -179,6 +184,21 @@ class TrackResult:
         return self._frames(g)
 
 
+def _weak_sightings(t: np.ndarray, status: np.ndarray, n_markers: np.ndarray, grasped: np.ndarray) -> np.ndarray:
+    """bool (N,): the grasped frames measured on one marker alone, with none on two or more after them, that a
+    hide of WEAK_SIGHTING_GAP_S or more separates from the measurements before; none otherwise."""
+    measured = grasped & (status == STATUS_MEASURED)
+    out = np.zeros(len(t), bool)
+    good = np.flatnonzero(measured & (n_markers >= 2))
+    if len(good) == 0:
+        return out
+    seq = np.concatenate([[good[-1]], np.flatnonzero(measured)[np.flatnonzero(measured) > good[-1]]])
+    hides = np.flatnonzero(np.diff(t[seq]) >= WEAK_SIGHTING_GAP_S)
+    if len(hides):
+        out[seq[hides[0] + 1:]] = True
+    return out
+
+
 def _disambiguate_single_markers(t, T_meas, cov, alternatives: dict[int, list[np.ndarray]],
                                  opts: TrackOptions) -> None:
     """One-marker frames: keep, of the two planar (IPPE) poses, the one nearer the track of the frames
@@ -286,7 +306,11 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     T_world_tip = track.T_world @ T_sphere_tip
     poses = np.concatenate([T_world_tip[:, :3, 3], continuous_quaternions(
         Rotation.from_matrix(T_world_tip[:, :3, :3]).as_quat())], axis=1)
-    measured = track.status == STATUS_MEASURED
+    status = np.array(track.status)
+    # A few single-marker sightings after a hide, as the sphere goes under a drop-down door, were 2-3 cm off
+    # (one marker's pose is weak); the lost end would start from the last of them: they are predicted instead.
+    status[_weak_sightings(t, status, n_markers, np.asarray(demo.grasped, bool))] = STATUS_PREDICTED
+    measured = status == STATUS_MEASURED
     quality = np.zeros(n)
     pos_std = np.sqrt(np.trace(cov[measured, :3, :3], axis1=1, axis2=2) / 3.0)
     quality[measured] = np.minimum(1.0, QUALITY_REF_STD_M / np.maximum(pos_std, 1e-12))
@@ -294,7 +318,7 @@ def track_demo(demo, *, layout: MarkerLayout | None = None, options: TrackOption
     has = np.isfinite(rms)
     raw_tip = T_meas[has] @ T_sphere_tip
     raw[has] = np.concatenate([raw_tip[:, :3, 3], Rotation.from_matrix(raw_tip[:, :3, :3]).as_quat()], axis=1)
-    result = TrackResult(Trajectory(t, poses, quality), track.status, rms, n_markers, raw, track.mahalanobis2,
+    result = TrackResult(Trajectory(t, poses, quality), status, rms, n_markers, raw, track.mahalanobis2,
                          np.asarray(demo.grasped, dtype=bool), registration, tuple(corners_px),
                          tuple(camera_steps) + tuple(steps))
     joint, problem = estimate_joint(result)
