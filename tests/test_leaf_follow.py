@@ -109,6 +109,20 @@ def test_leaf_is_followed_through_the_lost_end():
     assert np.linalg.norm(r - (r @ AXIS_U) * AXIS_U) < AXIS_TOL_M
 
 
+def test_leaf_hidden_in_the_last_measured_frames_is_referred_to_the_tip_from_earlier_ones():
+    """The hand hides the leaf in the last measured frames: the leaf-to-tip angle (the handle's 4 cm
+    standoff at 0.6 m, 3.8 deg) is taken from the last frames where it is seen, not assumed zero."""
+    frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(5))
+    for k in range(N_MEASURED - 6, N_MEASURED):
+        frames[k] = _Frame(np.full_like(frames[k].depth_m(), np.nan))
+    rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)
+    leaf = follow_leaf(frames, CAMERA, T_wc, t, measured, lost, tips, AXIS_P, AXIS_U, rate_rad_s=rate)
+    found = np.isfinite(leaf.turn_rad)
+    assert found[lost].mean() > 0.9
+    true_turn = angles - angles[N_MEASURED - 1]
+    assert np.degrees(np.abs(leaf.turn_rad[found] - true_turn[found])).max() < TURN_TOL_DEG
+
+
 def test_misplaced_axis_is_replaced_where_the_leaf_lines_meet():
     frames, T_wc, t, measured, lost, tips, angles = _scene(np.random.default_rng(1))
     rate = (angles[N_MEASURED - 1] - angles[N_MEASURED - 4]) / (3 / FPS)

@@ -84,6 +84,9 @@ LEAF_MIN_SPAN_FRACTION = 0.3  # its inliers span at least this fraction of the r
 RATE_WINDOW_S = 0.2  # the leaf's rate is fitted over the angles found this recently [s]
 MAX_RATE_RAD_S = 3.0  # the leaf turns at most this fast [rad/s] (a person swinging a door: ~1-2)
 REFERENCE_FRAMES = 5  # measured frames at the end of the span that refer the leaf to the tip ...
+# ... the last ones where the leaf is found, among this many [frames]: in the last few the hand or the
+# gripper can hide it.
+REFERENCE_SEARCH_FRAMES = 30
 # ... looking this far either side of the tip's angle [deg]: a handle stands 5-8 cm off the face it is on,
 # and a fridge door is 5-7 cm thick, so the face seen can lie 10-15 deg from the tip at 0.6 m.
 REFERENCE_WEDGE_DEG = 20.0
@@ -222,13 +225,16 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
         keep = (np.abs(a - frame.a_tip) < LEAF_HALF_WIDTH_M) & (rho > r_lo) & (rho < r_hi)
         return x[keep], c[keep]
 
-    # Refer the leaf to the tip: leaf angle minus tip angle over the last measured frames.
+    # Refer the leaf to the tip: leaf angle minus tip angle over the last measured frames where the leaf is
+    # seen (the grasp is rigid: the offset is the same in all of them).
     offsets = []
-    for k in m[-REFERENCE_FRAMES:]:
+    for k in m[::-1][:REFERENCE_SEARCH_FRAMES]:
         tip_angle = frame.angle(tips_world[k])
         found = leaf_line(band(int(k))[1], tip_angle, rng, math.radians(REFERENCE_WEDGE_DEG))
         if found is not None:
             offsets.append(float(_wrap(found[0] - tip_angle)))
+            if len(offsets) == REFERENCE_FRAMES:
+                break
     # Where the leaf is not seen there (a gripper or a hand in front of it), the tip is taken to lie on
     # the leaf's line: a handle's 5-8 cm standoff then turns into a 5-8 deg error at 0.6 m.
     offset = float(np.median(offsets)) if offsets else 0.0
