@@ -270,13 +270,13 @@ def _follow_pass(points, t, m, lost, tips_world, point, direction, rate_rad_s: f
     return turn, lines, planes_found
 
 
-def _planes_axis(normals: dict[int, np.ndarray], frame: "_AxisFrame") -> np.ndarray | None:
-    """The axis direction (3,) all leaf planes (their unit normals) contain, signed as `frame`'s axis; None
+def _planes_axis(planes: dict[int, tuple[np.ndarray, np.ndarray]], frame: "_AxisFrame") -> np.ndarray | None:
+    """The axis direction (3,) all leaf planes (unit normal, point) contain, signed as `frame`'s axis; None
     when they are fewer than MIN_AXIS_LINES, spread less than MIN_PLANE_SPREAD_DEG about the axis, or
     give a direction over MAX_PLANE_TILT_DEG from the fitted one."""
-    if len(normals) < MIN_AXIS_LINES:
+    if len(planes) < MIN_AXIS_LINES:
         return None
-    n = np.array(list(normals.values()))
+    n = np.array([normal for normal, _ in planes.values()])
     # A normal's sign is arbitrary: spread of the doubled angles about the fitted axis, halved.
     doubled = np.unwrap(2.0 * np.arctan2(n @ frame.e2, n @ frame.e1))
     if math.degrees(float(np.ptp(doubled)) / 2.0) < MIN_PLANE_SPREAD_DEG:
@@ -414,10 +414,10 @@ def follow_leaf(frames, intrinsics: PinholeIntrinsics, T_world_cam: np.ndarray, 
     about = np.asarray(point, float) if axis_point is None else axis_point
     turn, _, planes = follow(about, LEAF_WEDGE_DEG, planes=True)
     frame = _AxisFrame(about, direction, tips_world[int(m[-1])])
-    normals = {k: v[0] for k, v in planes.items()}
-    axis_direction = _planes_axis(normals, frame)
-    oriented = _AxisFrame(about, direction if axis_direction is None else axis_direction, tips_world[int(m[-1])])
-    fitted = _planes_tips_point(planes, np.asarray(T_world_cam)[:, :3, 3], tips_world[m], oriented)
+    axis_direction = _planes_axis(planes, frame)
+    if axis_direction is not None:  # the point is placed in the cross-section of the planes' direction
+        frame = _AxisFrame(about, axis_direction, tips_world[int(m[-1])])
+    fitted = _planes_tips_point(planes, np.asarray(T_world_cam)[:, :3, 3], tips_world[m], frame)
     if fitted is not None:
         axis_point = fitted
     return LeafFollow(turn, axis_point, axis_direction)

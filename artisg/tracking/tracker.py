@@ -192,7 +192,8 @@ def _weak_sightings(t: np.ndarray, status: np.ndarray, n_markers: np.ndarray, gr
     good = np.flatnonzero(measured & (n_markers >= 2))
     if len(good) == 0:
         return out
-    seq = np.concatenate([[good[-1]], np.flatnonzero(measured)[np.flatnonzero(measured) > good[-1]]])
+    seq = np.flatnonzero(measured)
+    seq = seq[seq >= good[-1]]  # the last good measurement, then the one-marker ones after it
     hides = np.flatnonzero(np.diff(t[seq]) >= WEAK_SIGHTING_GAP_S)
     if len(hides):
         out[seq[hides[0] + 1:]] = True
@@ -352,7 +353,7 @@ def _completed_on_joint(result: TrackResult, T_world_tip: np.ndarray, joint: Art
         end = complete_lost_end(t, T_final, result.grasped, measured, joint, opts.filter.velocity_tau_s,
                                 follow)
         T_final = end.T_world_tip
-        if end.axis_point is not None:  # the leaf's lines place the axis better than a short arc's radius
+        if end.axis_point is not None:  # the leaf's planes and the tips place the axis (leaf_follow)
             joint = replace(joint, axis_point=end.axis_point)
         if end.axis_direction is not None:  # ... and its planes orient it better than a short arc
             joint = replace(joint, axis_direction=end.axis_direction)
