@@ -88,20 +88,23 @@ class IKFailed(PlanningError):
 
 
 class CollisionError(PlanningError):
-    """A joint-space move brings an arm link closer to an obstacle box than allowed.
+    """A move brings an arm link closer to an obstacle box, or to another part of the arm, than allowed.
 
     Attributes:
-        stage: the move ("approach", "retreat").
+        stage: the move ("approach", "pregrasp", "pull", "retreat").
         distance_m: the smallest signed distance found [m] (negative = penetration).
-        pair: (arm geom name, obstacle name).
+        pair: (arm geom name, obstacle name), or the two arm geoms' names for the arm against itself.
+        self_collision: the arm comes too close to itself (a finger against the forearm), not to an obstacle.
     """
 
-    def __init__(self, stage: str, distance_m: float, pair: tuple[str, str]):
+    def __init__(self, stage: str, distance_m: float, pair: tuple[str, str], *, self_collision: bool = False):
         self.stage = stage
         self.distance_m = distance_m
         self.pair = pair
+        self.self_collision = self_collision
+        what = "arm geom" if self_collision else "obstacle"
         super().__init__(
-            f"the {stage} move collides: {pair[0]} comes {distance_m * 1e3:.1f} mm from obstacle {pair[1]}"
+            f"the {stage} move collides: {pair[0]} comes {distance_m * 1e3:.1f} mm from {what} {pair[1]}"
         )
 
 

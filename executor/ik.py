@@ -40,6 +40,10 @@ PEDESTAL_TOP_GAP_M = 0.02  # its top stays this far below panda_link0 (link1 sit
 ARM_COLLISION_BODIES = tuple(f"panda_link{i}" for i in range(1, 8))
 FLOOR_COLLISION_BODIES = tuple(f"panda_link{i}" for i in range(3, 8)) + ("panda_hand",)
 PARKED_POS = np.array([50.0, 50.0, -50.0])  # unused boxes wait here [m], far from any link
+# The arm against itself: pairs of the Panda's bodies that are neither parent and child nor excluded by the
+# SRDF (the simulated arm collides on exactly these), e.g. an open finger against link 5 when the wrist
+# folds (joint 6 near 0). A planned configuration keeps its geoms this far apart [m].
+SELF_CLEARANCE_M = 0.005
 
 IK_SOLVER = "daqp"
 IK_DT_S = 0.05  # integration step of the differential IK [s]: VelocityLimit caps a step at dq_max * dt
@@ -114,6 +118,7 @@ class PlanningModel:
         self.floor_link_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in body_of
                                  and body_of[m.geom_bodyid[g]] in FLOOR_COLLISION_BODIES]
         self.tcp_site = m.site(TCP_SITE_NAME).id
+        self.self_pairs = _self_collision_pairs(m)
         self.obstacle_names: list[str] = []
         self.n_active = 0
 
@@ -124,6 +129,22 @@ class PlanningModel:
         q[self.arm_qpos] = q_arm
         q[self.finger_qpos] = 0.5 * GRIPPER_OPEN
         return q
+
+    def self_clearance(self, q_arm: np.ndarray, finger_width_m: float) -> tuple[float, str, str]:
+        """Smallest signed distance [m] between the arm's own geoms that may collide (SRDF), over configurations
+        (K, 7) with the fingers `finger_width_m` [m] apart, and the two geoms' names. Capped at 1 m."""
+        m, d = self.model, self.data
+        best = (np.inf, "", "")
+        fromto = np.zeros(6)
+        for q in np.atleast_2d(q_arm):
+            d.qpos[:] = self.full_q(q)
+            d.qpos[self.finger_qpos] = 0.5 * float(finger_width_m)
+            mujoco.mj_kinematics(m, d)
+            for g1, g2 in self.self_pairs:
+                dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, fromto)
+                if dist < best[0]:
+                    best = (float(dist), m.geom(g1).name, m.geom(g2).name)
+        return best
 
     def set_obstacles(self, boxes_base: list[ObstacleBox], floor_z_m: float = 0.0) -> None:
         """Move the first len(boxes) obstacle geoms onto ``boxes_base`` (poses in the BASE frame); park the rest.
@@ -182,6 +203,23 @@ class PlanningModel:
                         if dist < best[0]:
                             best = (float(dist), m.geom(g1).name, name)
         return best
+
+
+def _self_collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int]]:
+    """Geom pairs (ids) of the Panda's bodies that MuJoCo collides: not parent and child, not excluded."""
+    bodies = [b for b in range(m.nbody) if m.body(b).name.startswith("panda_")]
+    excluded = {int(s) for s in m.exclude_signature}
+    geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and (m.geom_contype[g] or m.geom_conaffinity[g])]
+             for b in bodies}
+    pairs = []
+    for i, b1 in enumerate(bodies):
+        for b2 in bodies[i + 1:]:
+            if m.body_parentid[b1] == b2 or m.body_parentid[b2] == b1:
+                continue
+            if ((b1 << 16) + b2) in excluded or ((b2 << 16) + b1) in excluded:
+                continue
+            pairs += [(g1, g2) for g1 in geoms[b1] for g2 in geoms[b2]]
+    return pairs
 
 
 @lru_cache(maxsize=1)

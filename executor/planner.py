@@ -26,7 +26,7 @@ from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
 from artisg.validation import check_number
 from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFound, Unreachable
-from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, IKTrack, check_track, planning_model
+from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
@@ -343,6 +343,17 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...]) -> tuple[np.ndarray | N
     return None, CollisionError("start", clearance, (link, obstacle))
 
 
+def _check_self_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath) -> None:
+    """Raise CollisionError (self_collision) where a configuration of the IK path brings the arm within
+    SELF_CLEARANCE_M of itself: the pre-grasp and the retreat (from the release on) with the fingers open, the
+    pull with them half open (closed on the handle). An open finger meets link 5 when the wrist folds."""
+    for stage, sl in segments:
+        width = tip.open_width_m if stage != "pull" else 0.5 * tip.open_width_m
+        distance, geom1, geom2 = pm.self_clearance(q_path[sl], width)
+        if distance < SELF_CLEARANCE_M:
+            raise CollisionError(stage, distance, (geom1, geom2), self_collision=True)
+
+
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
     step = max(1, int(round(CLEARANCE_SAMPLE_S / DT_S)))
     return pm.clearance(np.r_[seg.q[::step], seg.q[-1:]])
@@ -559,7 +570,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     for path, truncate_fraction, fraction, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
         # retreat first when only the retreat was (the hand under a drop-down door backs off towards the floor).
-        if retreat_m != cfg.retreat_m and not (isinstance(failure, IKFailed) and failure.stage == "retreat"):
+        if retreat_m != cfg.retreat_m and not (isinstance(failure, (IKFailed, CollisionError))
+                                               and failure.stage == "retreat"):
             continue
         pull_tip = truncate_path(path, truncate_fraction)
         if grasp.mode == "hook":  # pushed along the articulation's line, not the tracked path
@@ -607,6 +619,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     if gap > IK_INTERP_TOL_M:  # a branch jump between two poses: this base's failure
                         stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
+                    _check_self_clearance(pm, track.q, segments, tip)
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()

@@ -36,6 +36,8 @@ def test_point_to_point_is_jerk_limited_and_rests_at_both_ends():
 # An outstretched arm swinging about joint 1: the case where Franka's own jerk limits ask ~14 kNm/s.
 Q_REACH = np.array([-1.3, 0.6, 1.2, -1.2, -0.4, 2.2, 0.8])
 DQ_SWING = np.array([1.2, -0.3, 0.4, -0.5, 0.2, 0.3, 0.1])
+# The end of a rollout's retreat under an oven door: the wrist folded, joint 6 at 0.17 rad.
+Q_FOLDED_WRIST = np.array([0.503, 1.46, 0.302, -1.951, -1.755, 0.169, 2.867])
 RATE_TOL = 1.02  # sampled torque rate over the limit, as a fraction (finite differences)
 
 
@@ -146,6 +148,29 @@ def test_planning_model_sees_a_box_around_a_link():
     assert d < 0 and name == "probe" and link.startswith("panda_link")
     pm.set_obstacles([])
     assert pm.clearance(Q_HOME)[0] > 0.05  # only the floor is left, well below the arm
+
+
+def test_an_open_finger_against_the_forearm_is_a_self_collision():
+    """With the wrist folded the open left finger meets link 5 (the simulated arm stopped on that contact at the
+    end of a retreat, 77 N); closed or half open it clears it. A retreat ending there is refused, a pull there is
+    not (the fingers are closed on the handle)."""
+    from types import SimpleNamespace
+
+    from executor.errors import CollisionError
+    from executor.ik import SELF_CLEARANCE_M
+    from executor.planner import _check_self_clearance
+
+    pm = planning_model()
+    d_open, geom1, geom2 = pm.self_clearance(Q_FOLDED_WRIST, 0.08)
+    assert d_open < SELF_CLEARANCE_M and {geom1.split("_")[1], geom2.split("_")[1]} == {"link5", "leftfinger"}
+    assert pm.self_clearance(Q_FOLDED_WRIST, 0.04)[0] > SELF_CLEARANCE_M
+    assert pm.self_clearance(Q_HOME, 0.08)[0] > SELF_CLEARANCE_M
+    tip = SimpleNamespace(open_width_m=0.08)
+    q = np.stack([Q_HOME, Q_FOLDED_WRIST])
+    with pytest.raises(CollisionError) as refused:
+        _check_self_clearance(pm, q, [("pull", slice(0, 1)), ("retreat", slice(0, 2))], tip)
+    assert refused.value.self_collision and refused.value.stage == "retreat" and "arm geom" in str(refused.value)
+    _check_self_clearance(pm, q, [("pull", slice(0, 2))], tip)
 
 
 def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture():
