@@ -40,6 +40,7 @@ GAP_SMOOTH_TOL_M = 0.02  # smoothed (interpolated) through the same gap; measure
 LOST_END_ON_CIRCLE_TOL_M = 0.003  # predicted lost end vs the 0.3 m circle the measured part shows
 LOST_END_GAIN = 0.7  # its worst error vs truth is below this fraction of holding the last pose
 LOST_END_YAW_TOL_DEG = 1.0  # predicted hand heading vs the predicted door angle (they turn together)
+STOP_RANGE_TOL_RAD = np.radians(1.0)  # the range of a door lost as it reaches its end stop vs its last angle seen
 HELD_FORWARD_MOVES_M = 0.02  # the online filter still runs on after the track is lost (it cannot know)
 FOLLOW_TOL_M = 0.002  # after a persistent 30 cm offset the track follows the new measurements
 NOISY_MOVE_RATIO = 0.6  # a 10x noisier PnP pose (100x covariance) moves the estimate at most this much as far
@@ -207,6 +208,37 @@ def test_lost_end_is_predicted_along_the_joint_not_held_or_run_off_along_the_tan
     assert np.max(np.abs(yaw - angle[lost])) < np.radians(LOST_END_YAW_TOL_DEG)
     none = complete_lost_end(t, smo.T_world, np.zeros(len(t), bool), measured, joint, tau_s=1.0)
     assert none.n_predicted == 0 and np.allclose(none.T_world_tip, smo.T_world)  # nothing grasped after the last measurement: unchanged
+
+
+def test_range_ends_where_the_evidence_does_not_where_the_extrapolated_lost_end_runs_on():
+    """A lid swung at 1 rad/s into its end stop at 0.8 rad, the sphere lost just as it gets there: the lost end
+    is extrapolated on past the stop (its rate decaying), but the range is the opening the evidence shows."""
+    from types import SimpleNamespace
+
+    from artisg.articulation import estimate_from_trajectory
+    from artisg.memory.articulation import Trajectory
+    from artisg.tracking.lost_end import joint_coordinate
+    from artisg.tracking.tracker import TrackOptions, _completed_on_joint
+
+    rng = np.random.default_rng(9)
+    n = 150
+    t = np.arange(n) / FPS
+    stop_rad = 0.8
+    ang = np.minimum(np.maximum(t - 1.0, 0.0) * 1.0, stop_rad)  # still for 1 s, then 1 rad/s into the stop at 1.8 s
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, 3] = np.stack([0.3 * np.cos(ang), 0.3 * np.sin(ang), 0.5 + 0.0 * ang], axis=1)
+    T[:, :3, :3] = Rotation.from_rotvec(np.outer(ang, [0.0, 0.0, 1.0])).as_matrix()
+    Tm, cov = _noisy(T, rng, sigma_pos=0.0005, sigma_rot=np.radians(0.2))
+    lost = t > 1.78  # lost a frame before the stop, still moving
+    Tm[lost], cov[lost] = np.nan, np.nan
+    smo = filter_poses(t, Tm, cov, smooth=True)
+    poses = np.concatenate([smo.T_world[:, :3, 3], Rotation.from_matrix(smo.T_world[:, :3, :3]).as_quat()], axis=1)
+    joint = estimate_from_trajectory(Trajectory(t[~lost], poses[~lost], np.ones((~lost).sum())))
+    result = SimpleNamespace(trajectory=SimpleNamespace(t=t), status=smo.status, grasped=np.ones(n, bool))
+    T_final, completed = _completed_on_joint(result, smo.T_world, joint, TrackOptions())
+    opened = joint_coordinate(T_final[:, :3, 3], "revolute", np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    assert opened[-1] > stop_rad + 2 * STOP_RANGE_TOL_RAD  # the extrapolation runs on past the stop ...
+    assert abs(completed.range - ang[~lost][-1]) < STOP_RANGE_TOL_RAD  # ... the range is the last one seen
 
 
 def test_noisier_measurement_moves_the_estimate_less():

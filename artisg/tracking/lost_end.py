@@ -137,12 +137,16 @@ class LostEnd:
             it re-placed the fitted axis (same direction); None otherwise.
         axis_direction: (3,) unit, the direction the followed leaf's planes contain, when they were
             enough to say; None otherwise.
+        evidence_end: the last frame whose pose rests on evidence: the last measured one, or the last lost
+            frame where the leaf was found; after it the motion is extrapolated (its rate decaying), a guess
+            that runs on past a door that stopped (at its end stop) out of sight. None without a lost end.
     """
 
     T_world_tip: np.ndarray
     n_predicted: int
     axis_point: np.ndarray | None = None
     axis_direction: np.ndarray | None = None
+    evidence_end: int | None = None
 
 
 def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float, follow=None) -> LostEnd:
@@ -166,4 +170,8 @@ def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float,
         leaf = follow(estimate, m, lost, rate)
         followed, axis_point, axis_direction = leaf.turn_rad, leaf.axis_point, leaf.axis_direction
     T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate, axis_direction)
-    return LostEnd(T, int(lost.sum()), axis_point, axis_direction)
+    end = int(np.flatnonzero(m)[-1])
+    if followed is not None:
+        seen = np.flatnonzero(lost & np.isfinite(followed))
+        end = int(seen[-1]) if len(seen) else end
+    return LostEnd(T, int(lost.sum()), axis_point, axis_direction, end)

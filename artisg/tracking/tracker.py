@@ -349,17 +349,23 @@ def _completed_on_joint(result: TrackResult, T_world_tip: np.ndarray, joint: Art
     T_final = T_world_tip
     if opts.fill_gaps:
         T_final, _ = fill_gaps(t, T_final, result.grasped & measured, joint)
+    shown = np.asarray(result.grasped, bool)  # the grasped frames whose poses rest on evidence
     if opts.complete_lost_end:
         end = complete_lost_end(t, T_final, result.grasped, measured, joint, opts.filter.velocity_tau_s,
                                 follow)
         T_final = end.T_world_tip
+        if end.evidence_end is not None:
+            shown = shown & (np.arange(len(t)) <= end.evidence_end)
         if end.axis_point is not None:  # the leaf's planes and the tips place the axis (leaf_follow)
             joint = replace(joint, axis_point=end.axis_point)
         if end.axis_direction is not None:  # ... and its planes orient it better than a short arc
             joint = replace(joint, axis_direction=end.axis_direction)
     # The opening demonstrated is the whole grasp's, bridged and completed, not the measured span's alone:
-    # a drop-down door seen over its first 40 deg and followed to 80 deg was opened 80 deg.
-    opened = joint_coordinate(T_final[result.grasped, :3, 3], joint.type, joint.axis_point, joint.axis_direction)
+    # a drop-down door seen over its first 40 deg and followed to 80 deg was opened 80 deg. Where the lost end
+    # runs on past its evidence (the last measurement or leaf found), that extrapolation is not an opening
+    # shown: a flip box's lid seen up to its end stop at 90 deg was carried on to 98 deg, and the robot
+    # replaying that range pulled the lid into its stop.
+    opened = joint_coordinate(T_final[shown, :3, 3], joint.type, joint.axis_point, joint.axis_direction)
     return T_final, replace(joint, range=max(joint.range, float(np.max(np.abs(opened - opened[0])))))
 
 
