@@ -130,6 +130,21 @@ class PlanningModel:
         q[self.finger_qpos] = 0.5 * GRIPPER_OPEN
         return q
 
+    def floor_clearance(self, q_arm: np.ndarray) -> tuple[float, str]:
+        """Smallest signed distance [m] of links 3..7 and the hand to the floor slab over configurations
+        (K, 7), and the nearest geom's name. Capped at 1 m."""
+        m, d = self.model, self.data
+        best = (np.inf, "")
+        fromto = np.zeros(6)
+        for q in np.atleast_2d(q_arm):
+            d.qpos[:] = self.full_q(q)
+            mujoco.mj_kinematics(m, d)
+            for g in self.floor_link_geoms:
+                dist = mujoco.mj_geomDistance(m, d, g, self.floor_geom, 1.0, fromto)
+                if dist < best[0]:
+                    best = (float(dist), m.geom(g).name)
+        return best
+
     def self_clearance(self, q_arm: np.ndarray, finger_width_m: float) -> tuple[float, str, str]:
         """Smallest signed distance [m] between the arm's own geoms that may collide (SRDF), over configurations
         (K, 7) with the fingers `finger_width_m` [m] apart, and the two geoms' names. Capped at 1 m."""

@@ -343,15 +343,21 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...]) -> tuple[np.ndarray | N
     return None, CollisionError("start", clearance, (link, obstacle))
 
 
-def _check_self_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath) -> None:
-    """Raise CollisionError (self_collision) where a configuration of the IK path brings the arm within
-    SELF_CLEARANCE_M of itself: the pre-grasp and the retreat (from the release on) with the fingers open, the
-    pull with them half open (closed on the handle). An open finger meets link 5 when the wrist folds."""
+def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath) -> None:
+    """Raise CollisionError where a configuration of the IK path brings the arm within SELF_CLEARANCE_M of
+    itself (self_collision: the pre-grasp and the retreat, from the release on, with the fingers open, the pull
+    with them half open, closed on the handle; an open finger meets link 5 when the wrist folds), or a link
+    into the floor. The IK's collision limit keeps links off the floor where it can, not always: a rollout's
+    short retreat under an oven door ended with link 6 3.5 mm into it (the floor is exact; the boxes, drawn
+    round the furniture, are not checked here)."""
     for stage, sl in segments:
         width = tip.open_width_m if stage != "pull" else 0.5 * tip.open_width_m
         distance, geom1, geom2 = pm.self_clearance(q_path[sl], width)
         if distance < SELF_CLEARANCE_M:
             raise CollisionError(stage, distance, (geom1, geom2), self_collision=True)
+        distance, geom = pm.floor_clearance(q_path[sl])
+        if distance < 0.0:
+            raise CollisionError(stage, distance, (geom, "floor"))
 
 
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
@@ -619,7 +625,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     if gap > IK_INTERP_TOL_M:  # a branch jump between two poses: this base's failure
                         stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
-                    _check_self_clearance(pm, track.q, segments, tip)
+                    _check_arm_clearance(pm, track.q, segments, tip)
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()

@@ -158,9 +158,10 @@ def test_an_open_finger_against_the_forearm_is_a_self_collision():
 
     from executor.errors import CollisionError
     from executor.ik import SELF_CLEARANCE_M
-    from executor.planner import _check_self_clearance
+    from executor.planner import _check_arm_clearance
 
     pm = planning_model()
+    pm.set_obstacles([], floor_z_m=-0.25)  # the rollout's base stood on a 0.25 m column
     d_open, geom1, geom2 = pm.self_clearance(Q_FOLDED_WRIST, 0.08)
     assert d_open < SELF_CLEARANCE_M and {geom1.split("_")[1], geom2.split("_")[1]} == {"link5", "leftfinger"}
     assert pm.self_clearance(Q_FOLDED_WRIST, 0.04)[0] > SELF_CLEARANCE_M
@@ -168,9 +169,29 @@ def test_an_open_finger_against_the_forearm_is_a_self_collision():
     tip = SimpleNamespace(open_width_m=0.08)
     q = np.stack([Q_HOME, Q_FOLDED_WRIST])
     with pytest.raises(CollisionError) as refused:
-        _check_self_clearance(pm, q, [("pull", slice(0, 1)), ("retreat", slice(0, 2))], tip)
+        _check_arm_clearance(pm, q, [("pull", slice(0, 1)), ("retreat", slice(0, 2))], tip)
     assert refused.value.self_collision and refused.value.stage == "retreat" and "arm geom" in str(refused.value)
-    _check_self_clearance(pm, q, [("pull", slice(0, 2))], tip)
+    _check_arm_clearance(pm, q, [("pull", slice(0, 2))], tip)
+
+
+def test_a_path_with_a_link_in_the_floor_is_refused():
+    """The IK's collision limit keeps links off the floor where it can, not always (a short retreat under an oven
+    door ended with link 6 3.5 mm into it): the planned path is checked against the floor too."""
+    from types import SimpleNamespace
+
+    from executor.errors import CollisionError
+    from executor.planner import _check_arm_clearance
+
+    pm = planning_model()
+    pm.set_obstacles([], floor_z_m=-0.25)
+    height = pm.floor_clearance(Q_FOLDED_WRIST)[0]
+    assert 0.0 < height < 0.25
+    pm.set_obstacles([], floor_z_m=-0.25 + height + 0.01)  # the floor 1 cm above the lowest link
+    assert pm.floor_clearance(Q_FOLDED_WRIST)[0] < 0
+    with pytest.raises(CollisionError) as refused:
+        _check_arm_clearance(pm, Q_FOLDED_WRIST[None], [("pull", slice(0, 1))], SimpleNamespace(open_width_m=0.08))
+    assert refused.value.pair[1] == "floor" and not refused.value.self_collision
+    pm.set_obstacles([])
 
 
 def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture():
