@@ -130,36 +130,37 @@ class PlanningModel:
         q[self.finger_qpos] = 0.5 * GRIPPER_OPEN
         return q
 
-    def floor_clearance(self, q_arm: np.ndarray) -> tuple[float, str]:
-        """Smallest signed distance [m] of links 3..7 and the hand to the floor slab over configurations
-        (K, 7), and the nearest geom's name. Capped at 1 m."""
-        m, d = self.model, self.data
-        best = (np.inf, "")
-        fromto = np.zeros(6)
-        for q in np.atleast_2d(q_arm):
-            d.qpos[:] = self.full_q(q)
-            mujoco.mj_kinematics(m, d)
-            for g in self.floor_link_geoms:
-                dist = mujoco.mj_geomDistance(m, d, g, self.floor_geom, 1.0, fromto)
-                if dist < best[0]:
-                    best = (float(dist), m.geom(g).name)
-        return best
-
-    def self_clearance(self, q_arm: np.ndarray, finger_width_m: float) -> tuple[float, str, str]:
-        """Smallest signed distance [m] between the arm's own geoms that may collide (SRDF), over configurations
-        (K, 7) with the fingers `finger_width_m` [m] apart, and the two geoms' names. Capped at 1 m."""
+    def _nearest(self, q_arm: np.ndarray, pairs: list[tuple[int, int, str]],
+                 finger_width_m: float | None = None) -> tuple[float, str, str]:
+        """Smallest signed distance [m] over configurations (K, 7) and geom pairs (g1, g2, name of what g2
+        belongs to), with g1's name and that name; fingers `finger_width_m` [m] apart (None: full_q's).
+        Distances are capped at 1 m."""
         m, d = self.model, self.data
         best = (np.inf, "", "")
         fromto = np.zeros(6)
         for q in np.atleast_2d(q_arm):
             d.qpos[:] = self.full_q(q)
-            d.qpos[self.finger_qpos] = 0.5 * float(finger_width_m)
+            if finger_width_m is not None:
+                d.qpos[self.finger_qpos] = 0.5 * float(finger_width_m)
             mujoco.mj_kinematics(m, d)
-            for g1, g2 in self.self_pairs:
+            for g1, g2, name in pairs:
                 dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, fromto)
                 if dist < best[0]:
-                    best = (float(dist), m.geom(g1).name, m.geom(g2).name)
+                    best = (float(dist), m.geom(g1).name, name)
         return best
+
+    def floor_clearance(self, q_arm: np.ndarray) -> tuple[float, str]:
+        """Smallest signed distance [m] of links 3..7 and the hand to the floor slab over configurations
+        (K, 7), and the nearest geom's name. Capped at 1 m."""
+        return self._nearest(q_arm, self._floor_pairs())[:2]
+
+    def self_clearance(self, q_arm: np.ndarray, finger_width_m: float) -> tuple[float, str, str]:
+        """Smallest signed distance [m] between the arm's own geoms that may collide (SRDF), over configurations
+        (K, 7) with the fingers `finger_width_m` [m] apart, and the two geoms' names. Capped at 1 m."""
+        return self._nearest(q_arm, self.self_pairs, finger_width_m)
+
+    def _floor_pairs(self) -> list[tuple[int, int, str]]:
+        return [(g, self.floor_geom, "floor") for g in self.floor_link_geoms]
 
     def set_obstacles(self, boxes_base: list[ObstacleBox], floor_z_m: float = 0.0) -> None:
         """Move the first len(boxes) obstacle geoms onto ``boxes_base`` (poses in the BASE frame); park the rest.
@@ -204,24 +205,14 @@ class PlanningModel:
     def clearance(self, q_arm: np.ndarray) -> tuple[float, str, str]:
         """Smallest signed distance [m] between the collision pairs over configurations (K, 7),
         with the arm geom's and the obstacle's names. Distances are capped at 1 m."""
-        m, d = self.model, self.data
-        best = (np.inf, "", "")
-        fromto = np.zeros(6)
-        others = [(int(g), self.obstacle_names[k]) for k, g in enumerate(self.obstacle_geoms[: self.n_active])]
-        for q in np.atleast_2d(q_arm):
-            d.qpos[:] = self.full_q(q)
-            mujoco.mj_kinematics(m, d)
-            for links, obstacles in ((self.arm_geoms, others), (self.floor_link_geoms, [(self.floor_geom, "floor")])):
-                for g2, name in obstacles:
-                    for g1 in links:
-                        dist = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, fromto)
-                        if dist < best[0]:
-                            best = (float(dist), m.geom(g1).name, name)
-        return best
+        boxes = [(g1, int(g2), self.obstacle_names[k]) for k, g2 in enumerate(self.obstacle_geoms[: self.n_active])
+                 for g1 in self.arm_geoms]
+        return self._nearest(q_arm, boxes + self._floor_pairs())
 
 
-def _self_collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int]]:
-    """Geom pairs (ids) of the Panda's bodies that MuJoCo collides: not parent and child, not excluded."""
+def _self_collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int, str]]:
+    """Geom pairs (ids, and the second one's name) of the Panda's bodies that MuJoCo collides: not parent and
+    child, not excluded."""
     bodies = [b for b in range(m.nbody) if m.body(b).name.startswith("panda_")]
     excluded = {int(s) for s in m.exclude_signature}
     geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and (m.geom_contype[g] or m.geom_conaffinity[g])]
@@ -233,7 +224,7 @@ def _self_collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int]]:
                 continue
             if ((b1 << 16) + b2) in excluded or ((b2 << 16) + b1) in excluded:
                 continue
-            pairs += [(g1, g2) for g1 in geoms[b1] for g2 in geoms[b2]]
+            pairs += [(g1, g2, m.geom(g2).name) for g1 in geoms[b1] for g2 in geoms[b2]]
     return pairs
 
 

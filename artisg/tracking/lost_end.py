@@ -67,6 +67,12 @@ def last_rate(t: np.ndarray, T_world_tip: np.ndarray, measured: np.ndarray, esti
     return float(np.polyfit(t[ks] - t[k_last], s, 1)[0])
 
 
+def _known_frames(k_last: int, lost: np.ndarray, followed: np.ndarray | None) -> list[int]:
+    """The frames whose joint motion is known: the last measured one, then the `lost` frames where `followed`
+    is finite."""
+    return [k_last] + ([] if followed is None else [int(k) for k in np.flatnonzero(lost) if np.isfinite(followed[k])])
+
+
 def lost_amounts(t: np.ndarray, k_last: int, lost: np.ndarray, rate: float, tau_s: float,
                  followed: np.ndarray | None = None) -> np.ndarray:
     """The joint's motion since frame k_last at each `lost` frame (N,) [rad or m] (0 elsewhere).
@@ -78,7 +84,7 @@ def lost_amounts(t: np.ndarray, k_last: int, lost: np.ndarray, rate: float, tau_
     time, and frames after the last one continue from it at its rate, decaying the same way."""
     amounts = np.zeros(len(t))
     L = np.flatnonzero(lost)
-    known_k = [k_last] + ([] if followed is None else [int(k) for k in L if np.isfinite(followed[k])])
+    known_k = _known_frames(k_last, lost, followed)
     known_v = [0.0] + [float(followed[k]) for k in known_k[1:]]
     k_end, v_end = known_k[-1], known_v[-1]
     if len(known_k) >= 3:  # the followed motion's own last rate
@@ -170,8 +176,5 @@ def complete_lost_end(t, T_world_tip, grasped, measured, estimate, tau_s: float,
         leaf = follow(estimate, m, lost, rate)
         followed, axis_point, axis_direction = leaf.turn_rad, leaf.axis_point, leaf.axis_direction
     T = predicted_end(t, T_world_tip, m, lost, estimate, tau_s, followed, axis_point, rate, axis_direction)
-    end = int(np.flatnonzero(m)[-1])
-    if followed is not None:
-        seen = np.flatnonzero(lost & np.isfinite(followed))
-        end = int(seen[-1]) if len(seen) else end
+    end = _known_frames(int(np.flatnonzero(m)[-1]), lost, followed)[-1]
     return LostEnd(T, int(lost.sum()), axis_point, axis_direction, end)
