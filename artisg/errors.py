@@ -1,8 +1,24 @@
 """The exception hierarchy: every error ArtiSG raises on purpose derives from ArtisgError."""
 
 
+def _rebuild_error(cls: type, args: tuple, state: dict) -> "ArtisgError":
+    """Unpickle an ArtisgError without calling its class's own __init__ (see ArtisgError.__reduce__)."""
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, *args)
+    exc.__dict__.update(state)
+    return exc
+
+
 class ArtisgError(Exception):
-    """Root of all ArtiSG errors. The CLI turns these into one line on stderr and exit code 2."""
+    """Root of all ArtiSG errors. The CLI turns these into one line on stderr and exit code 2.
+
+    Errors pickle with their message and attributes whatever their __init__ takes, so one raised in a worker
+    process (the evaluations' --workers) reaches the parent as itself: by default an exception is rebuilt as
+    cls(*args), which fails for (path, problem) style constructors and breaks the whole process pool.
+    """
+
+    def __reduce__(self):
+        return _rebuild_error, (type(self), self.args, dict(self.__dict__))
 
 
 class InputError(ArtisgError):

@@ -1,6 +1,7 @@
 """Scan folder format: round trip, all-or-nothing writes, one clear error per bad input."""
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -44,6 +45,18 @@ def test_failed_write_leaves_nothing(tmp_path):
         with ScanWriter(tmp_path / "s", K) as w:
             w.add(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64)), np.eye(4), 0.0)
             raise RuntimeError("interrupted")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refused_image_write_raises_and_publishes_nothing(tmp_path):
+    """A frame the file system refuses (here its folder is gone; a full disk alike) stops the scan with a
+    ScanError naming the file, and nothing is published: cv2.imwrite alone only returned False, and a
+    scan with frames missing was published."""
+    with pytest.raises(ScanError, match=r"depth/000001\.png: cannot be written"):
+        with ScanWriter(tmp_path / "s", K) as w:
+            w.add(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64)), np.eye(4), 0.0)
+            shutil.rmtree(w._tmp / "depth")
+            w.add(np.zeros((48, 64, 3), np.uint8), np.ones((48, 64)), np.eye(4), 0.1)
     assert list(tmp_path.iterdir()) == []
 
 

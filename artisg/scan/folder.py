@@ -261,18 +261,32 @@ class ScanWriter(StagedWriter):
         """Add a frame: RGB (H, W, 3) uint8, depth [m] (H, W) with NaN/0 for no reading, pose 4x4, time [s]."""
         i = len(self._frames)
         name = f"{i:06d}.png"
-        cv2.imwrite(str(self._tmp / "color" / name), np.ascontiguousarray(color_rgb[:, :, ::-1]), PNG_FAST)
+        self._write_png(f"color/{name}", np.ascontiguousarray(color_rgb[:, :, ::-1]))
         d = np.nan_to_num(np.asarray(depth_m, dtype=float), nan=0.0)
         d_mm = np.clip(np.round(d / DEPTH_UNIT_M), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-        cv2.imwrite(str(self._tmp / "depth" / name), d_mm, PNG_FAST)
+        self._write_png(f"depth/{name}", d_mm)
         entry = {"color": f"color/{name}", "depth": f"depth/{name}", "t": float(t),
                  "T_world_cam": np.asarray(T_world_cam, dtype=float).reshape(-1).tolist()}
         if self.with_instances:
             if instances is None:
                 raise ScanError(self.root, f"frame {i}: this scan records instances; none given")
-            cv2.imwrite(str(self._tmp / "instances" / name), np.asarray(instances).astype(np.uint16), PNG_FAST)
+            self._write_png(f"instances/{name}", np.asarray(instances).astype(np.uint16))
             entry["instances"] = f"instances/{name}"
         self._frames.append(entry)
+
+    def _write_png(self, rel: str, image: np.ndarray) -> None:
+        """Write `image` as PNG at `rel` inside the staging folder, or raise ScanError saying why.
+
+        cv2.imwrite reports a failed write (a full disk, a removed folder) only by returning False, so a
+        scan could be published with frames missing; the encoded bytes are written by Python instead, whose
+        OSError names the cause."""
+        ok, buf = cv2.imencode(".png", image, PNG_FAST)
+        if not ok:
+            raise ScanError(self.root, f"{rel}: the image (shape {image.shape}, {image.dtype}) cannot be encoded as PNG")
+        try:
+            (self._tmp / rel).write_bytes(buf.tobytes())
+        except OSError as exc:
+            raise ScanError(self.root, f"{rel}: cannot be written ({exc.strerror or exc})") from exc
 
     def close(self) -> Path:
         """Write scan.json and move the finished folder into place."""
