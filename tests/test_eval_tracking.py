@@ -13,7 +13,9 @@ from artisg.eval.tracking_suite import (
     DRIFT_WINDOW_S,
     JOINT_TYPES,
     _summarise,
+    FAULT_SET,
     axis_errors,
+    render_case,
     score_case,
     slam_drift_floor,
     slam_floor,
@@ -79,6 +81,33 @@ def test_cases_cover_both_types_and_several_kinds_deterministically():
         assert len(mine) == 6
         assert len({c.object_kind for c in mine}) >= 2
     assert len({c.name for c in cases}) == len(cases)
+
+
+def _seeds_drawn(monkeypatch, case, tmp_path, **kwargs) -> dict[str, tuple]:
+    """The seed each condition's demonstration of `case` is drawn with, and whether it has faults
+    (demonstrate is replaced: nothing is rendered)."""
+    import artisg.sim.demonstrator as demonstrator
+    import artisg.sim.scene as scene
+
+    seen = {}
+    monkeypatch.setattr(scene, "build_scene", lambda family, seed: None)
+    monkeypatch.setattr(demonstrator, "demonstrate",
+                        lambda _scene, out, *, rng, faults, **kw: seen.setdefault(out.parent.name, (
+                            rng.bit_generator.seed_seq.entropy, faults.pose_jump_m > 0)))
+    for condition in ("dynamic", FAULT_SET):
+        render_case(case, condition, tmp_path, **kwargs)
+    return seen
+
+
+def test_paired_draw_renders_clean_and_faults_from_one_seed(monkeypatch, tmp_path):
+    """With `draw` the fault demonstration is the dynamic one's walk with the faults on top (bench_fault_holdout
+    --paired); without, each condition has its own seed (the eval)."""
+    case = tracking_cases(2)[0]
+    own = _seeds_drawn(monkeypatch, case, tmp_path / "eval")
+    assert own["dynamic"][0] != own[FAULT_SET][0] and own[FAULT_SET][1] and not own["dynamic"][1]
+    paired = _seeds_drawn(monkeypatch, case, tmp_path / "pairs", seed_base=7077, draw=1)
+    assert paired["dynamic"][0] == paired[FAULT_SET][0] == [7077, case.index, 1]
+    assert paired[FAULT_SET][1] and not paired["dynamic"][1]
 
 
 def test_summary_averages_and_counts_failures_as_wrong_type():

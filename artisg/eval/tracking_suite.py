@@ -130,9 +130,14 @@ def _demo_paths(work_dir: Path, case: TrackingCase, condition: str) -> tuple[Pat
 
 
 def render_case(case: TrackingCase, condition: str, work_dir: Path,
-                seed_base: int = DEMO_SEED_BASE) -> tuple[Path, Path]:
+                seed_base: int = DEMO_SEED_BASE, draw: int | None = None) -> tuple[Path, Path]:
     """Demonstrate `case` under `condition` (a view, or FAULT_SET) unless already in `work_dir`; another
-    `seed_base` draws another person's walk and hand (bench/bench_fault_holdout.py)."""
+    `seed_base` draws another person's walk and hand (bench/bench_fault_holdout.py).
+
+    Each condition has its own seed, so the eval's fault demonstration is another person's than its
+    dynamic-view one. With `draw`, the seed is (seed_base, case, draw) whatever the condition: the fault
+    demonstration and the dynamic-view one of the same draw share the walk, the hand and the sensor noise,
+    the faults (drawn from their own stream) coming on top: a paired comparison."""
     from artisg.sim.demonstrator import DemoFaults, demonstrate
     from artisg.sim.scene import build_scene
 
@@ -143,7 +148,7 @@ def render_case(case: TrackingCase, condition: str, work_dir: Path,
     view = "dynamic" if condition == FAULT_SET else condition
     faults = DemoFaults.evaluation() if condition == FAULT_SET else DemoFaults()
     condition_index = (*VIEWS, FAULT_SET).index(condition)
-    rng = np.random.default_rng([seed_base, case.index, condition_index])
+    rng = np.random.default_rng([seed_base, case.index, condition_index if draw is None else draw])
     scene = build_scene(case.family, seed=case.seed)
     demonstrate(scene, demo_dir, element_id=case.element_id, view=view, rng=rng, faults=faults,
                 progress=False, truth_path=truth_path, sphere_visibility=False)
