@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -27,8 +28,6 @@ import artisg  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
 RERUN = ("python bench/bench_fault_holdout.py --cases 20,21,22,23,24,25,28,32,35,39 --work-dir logs/fault-holdout "
          "--workers 2 [--eval-json logs/eval_tracking.json]")
-RERUN_PAIRED = ("python bench/bench_fault_holdout.py --paired --draws 2 --cases 20-39 --seed-offset 77 "
-                "--work-dir logs/fault-pairs --workers 2")
 BOOTSTRAP_RESAMPLES = 4000
 KEYS = ("t_err_cm", "theta_err_deg", "d_err_cm")
 
@@ -68,7 +67,7 @@ def _ratio_line(label: str, pairs: list[tuple[dict, dict]], rng: np.random.Gener
     return f"{label}, {len(pairs)} pairs: " + "; ".join(parts) + f"; type right {ok[0]} -> {ok[1]} of {len(pairs)}"
 
 
-def _paired(cases, args) -> int:
+def _paired(cases, args, argv: list[str]) -> int:
     from artisg.eval.tracking_suite import DEMO_SEED_BASE
 
     jobs = [(c, args.work_dir, DEMO_SEED_BASE + args.seed_offset, k) for c in cases for k in range(args.draws)]
@@ -76,14 +75,14 @@ def _paired(cases, args) -> int:
         rows = list(ex.map(_paired_job, jobs))
     for c, draw, clean, faults in rows:
         cells = [f"{k.split('_')[0]} {clean[k]:.2f} -> {faults[k]:.2f}" for k in KEYS
-                 if clean.get(k) is not None and faults.get(k) is not None]
+                 if all(m.get(k) is not None and np.isfinite(m[k]) for m in (clean, faults))]
         err = " ".join(e for e in (clean["error"], faults["error"]) if e)
         print(f"{c.index:3d} draw {draw} {c.object_kind:13s} " + ", ".join(cells) + (f" {err}" if err else ""))
     rng = np.random.default_rng(0)
     print(_ratio_line("all", [(cl, fa) for _, _, cl, fa in rows], rng))
     for kind in sorted({c.object_kind for c, *_ in rows}):
         print("  " + _ratio_line(kind, [(cl, fa) for c, _, cl, fa in rows if c.object_kind == kind], rng))
-    print(f"rerun: {RERUN_PAIRED}")
+    print("rerun: python bench/bench_fault_holdout.py " + " ".join(argv))
     return 0
 
 
@@ -124,7 +123,7 @@ def main(argv=None) -> int:
     cases = [c for c in tracking_cases(args.n) if c.index in picks]
     args.work_dir.mkdir(parents=True, exist_ok=True)
     if args.paired:
-        return _paired(cases, args)
+        return _paired(cases, args, sys.argv[1:] if argv is None else list(argv))
     with ProcessPoolExecutor(args.workers) as ex:
         rows = list(ex.map(_job, [(c, args.work_dir, args.seed_offset) for c in cases]))
     for c, m in rows:
