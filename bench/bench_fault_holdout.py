@@ -40,6 +40,11 @@ def _job(args):
     return case, score_case(demo_dir, truth, ["artisg"], seed=case.index)["artisg"]
 
 
+def _has(m: dict, k: str) -> bool:
+    """Whether scores `m` have a finite value for metric `k` (d_err is None or NaN for prismatic joints)."""
+    return m.get(k) is not None and bool(np.isfinite(m[k]))
+
+
 def _paired_job(args):
     from artisg.eval.tracking_suite import FAULT_SET, render_case, score_case
 
@@ -55,8 +60,7 @@ def _ratio_line(label: str, pairs: list[tuple[dict, dict]], rng: np.random.Gener
     """Means clean -> faults of each metric over `pairs`, their ratio and its 95 % bootstrap interval."""
     parts = []
     for k in KEYS:
-        both = [(c[k], f[k]) for c, f in pairs if c.get(k) is not None and f.get(k) is not None
-                and np.isfinite(c[k]) and np.isfinite(f[k])]
+        both = [(c[k], f[k]) for c, f in pairs if _has(c, k) and _has(f, k)]
         if not both:
             continue
         c, f = np.array(both).T
@@ -75,7 +79,7 @@ def _paired(cases, args, argv: list[str]) -> int:
         rows = list(ex.map(_paired_job, jobs))
     for c, draw, clean, faults in rows:
         cells = [f"{k.split('_')[0]} {clean[k]:.2f} -> {faults[k]:.2f}" for k in KEYS
-                 if all(m.get(k) is not None and np.isfinite(m[k]) for m in (clean, faults))]
+                 if _has(clean, k) and _has(faults, k)]
         err = " ".join(e for e in (clean["error"], faults["error"]) if e)
         print(f"{c.index:3d} draw {draw} {c.object_kind:13s} " + ", ".join(cells) + (f" {err}" if err else ""))
     rng = np.random.default_rng(0)
@@ -98,7 +102,7 @@ def _case_indices(text: str) -> set[int]:
 def _means(rows: list[dict]) -> str:
     parts = []
     for k in KEYS:
-        v = [r[k] for r in rows if r.get(k) is not None and np.isfinite(r[k])]
+        v = [r[k] for r in rows if _has(r, k)]
         parts.append(f"{k} {np.mean(v):.2f}" if v else f"{k} -")
     return ", ".join(parts) + f", type {np.mean([r['type_ok'] for r in rows]):.0%}"
 
