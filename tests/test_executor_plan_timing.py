@@ -41,6 +41,15 @@ Q_FOLDED_WRIST = np.array([0.503, 1.46, 0.302, -1.951, -1.755, 0.169, 2.867])
 RATE_TOL = 1.02  # sampled torque rate over the limit, as a fraction (finite differences)
 
 
+@pytest.fixture
+def pm():
+    """The planning model (one cached instance, shared by the planner and every test), given back with no boxes
+    and the floor at 0 whatever the test set, also when it fails."""
+    model = planning_model()
+    yield model
+    model.set_obstacles([])
+
+
 def _torque_rate(seg) -> np.ndarray:
     return np.abs(np.diff(joint_torques(pinocchio_model(), seg.q, seg.qd, seg.qdd), axis=0)) / DT_S
 
@@ -124,11 +133,10 @@ def test_contain_spline_refuses_a_waypoint_outside_the_limits():
         contain_spline(q)
 
 
-def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget():
+def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget(pm):
     """A path that jumps 30 cm between two poses: 3 QP steps (velocity-limited) fall short, the rest converge."""
     from executor.ik import ITERATIONS_PER_POSE, POS_TOL_M, DiffIK
 
-    pm = planning_model()
     pm.set_obstacles([])
     T0 = pinocchio_model().tcp_pose(Q_HOME)
     poses = np.repeat(T0[None], 5, axis=0)
@@ -139,8 +147,7 @@ def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget():
     assert track.steps > 2 * ITERATIONS_PER_POSE
 
 
-def test_planning_model_sees_a_box_around_a_link():
-    pm = planning_model()
+def test_planning_model_sees_a_box_around_a_link(pm):
     box = ObstacleBox("probe", np.eye(4), np.full(3, 0.05))
     box.T_world_box[:3, 3] = pinocchio_model().tcp_pose(Q_HOME)[:3, 3] - [0.25, 0.0, 0.0]  # on the wrist
     pm.set_obstacles([box])
@@ -150,7 +157,7 @@ def test_planning_model_sees_a_box_around_a_link():
     assert pm.clearance(Q_HOME)[0] > 0.05  # only the floor is left, well below the arm
 
 
-def test_an_open_finger_against_the_forearm_is_a_self_collision():
+def test_an_open_finger_against_the_forearm_is_a_self_collision(pm):
     """With the wrist folded the open left finger meets link 5 (the simulated arm stopped on that contact at the
     end of a retreat, 77 N); closed or half open it clears it. A retreat ending there is refused, a pull there is
     not (the fingers are closed on the handle)."""
@@ -160,7 +167,6 @@ def test_an_open_finger_against_the_forearm_is_a_self_collision():
     from executor.ik import SELF_CLEARANCE_M
     from executor.planner import _check_arm_clearance
 
-    pm = planning_model()
     pm.set_obstacles([], floor_z_m=-0.25)  # the rollout's base stood on a 0.25 m column
     d_open, geom1, geom2 = pm.self_clearance(Q_FOLDED_WRIST, 0.08)
     assert d_open < SELF_CLEARANCE_M and {geom1.split("_")[1], geom2.split("_")[1]} == {"link5", "leftfinger"}
@@ -174,7 +180,7 @@ def test_an_open_finger_against_the_forearm_is_a_self_collision():
     _check_arm_clearance(pm, q, [("pull", slice(0, 2))], tip)
 
 
-def test_a_path_with_a_link_in_the_floor_is_refused():
+def test_a_path_with_a_link_in_the_floor_is_refused(pm):
     """The IK's collision limit keeps links off the floor where it can, not always (a short retreat under an oven
     door ended with link 6 3.5 mm into it): the planned path is checked against the floor too."""
     from types import SimpleNamespace
@@ -182,7 +188,6 @@ def test_a_path_with_a_link_in_the_floor_is_refused():
     from executor.errors import CollisionError
     from executor.planner import _check_arm_clearance
 
-    pm = planning_model()
     pm.set_obstacles([], floor_z_m=-0.25)
     height = pm.floor_clearance(Q_FOLDED_WRIST)[0]
     assert 0.0 < height < 0.25
@@ -191,13 +196,11 @@ def test_a_path_with_a_link_in_the_floor_is_refused():
     with pytest.raises(CollisionError) as refused:
         _check_arm_clearance(pm, Q_FOLDED_WRIST[None], [("pull", slice(0, 1))], SimpleNamespace(open_width_m=0.08))
     assert refused.value.pair[1] == "floor" and not refused.value.self_collision
-    pm.set_obstacles([])
 
 
-def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture():
+def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture(pm):
     from executor.planner import START_POSES, clear_start
 
-    pm = planning_model()
     front = ObstacleBox("cabinet", np.eye(4), np.array([0.1, 0.4, 0.4]))  # where Q_HOME's forearm and hand are
     front.T_world_box[:3, 3] = [0.45, 0.0, 0.5]
     pm.set_obstacles([front])
@@ -211,7 +214,6 @@ def test_a_placed_arm_starts_in_the_first_pose_clear_of_the_furniture():
     pm.set_obstacles([wide, *side])
     q, blocked = clear_start(pm, START_POSES)
     assert q is None and blocked is not None and blocked.stage == "start"
-    pm.set_obstacles([])
 
 
 FACE_YAW_TOL_DEG = 2.0  # box axes vs the faces a scan saw
@@ -270,10 +272,9 @@ def test_arm_torques_match_the_full_model():
         np.testing.assert_allclose(inv_dyn(q, v, a), full, atol=1e-9)
 
 
-def test_obstacle_boxes_take_their_orientation_in_the_planning_model():
+def test_obstacle_boxes_take_their_orientation_in_the_planning_model(pm):
     import mujoco
 
-    pm = planning_model()
     T = np.eye(4)
     c, s = np.cos(0.7), np.sin(0.7)
     T[:2, :2] = [[c, -s], [s, c]]
@@ -283,4 +284,3 @@ def test_obstacle_boxes_take_their_orientation_in_the_planning_model():
     g = pm.obstacle_geoms[0]
     np.testing.assert_allclose(pm.data.geom_xmat[g].reshape(3, 3), T[:3, :3], atol=1e-12)
     np.testing.assert_allclose(pm.data.geom_xpos[g], T[:3, 3], atol=1e-12)
-    pm.set_obstacles([])
