@@ -29,6 +29,8 @@ UNIT_TOL = 1e-5
 SELF_AGREEMENT_TOL = 1e-6
 # How much closer a synonym must be than an unrelated category.
 SYNONYM_MARGIN = 0.2
+# The uncased BERT vocabulary's [CLS] and [SEP] ids.
+BERT_CLS_ID, BERT_SEP_ID = 101, 102
 
 
 @pytest.fixture(scope="module", params=sorted(ENCODERS))
@@ -57,6 +59,17 @@ def test_minilm_similarities_make_sense():
     )
     assert fridge @ refrigerator > fridge @ dishwasher + SYNONYM_MARGIN
     assert handle @ door_handle > handle @ dishwasher + SYNONYM_MARGIN
+
+
+def test_minilm_word_pieces_are_truncated_and_unpadded():
+    """The tokenizer adapter (tokenizers 0.x and >= 1.0 APIs): [CLS] ... [SEP], no [PAD], at most 256 pieces."""
+    _, tokenizer_file = text_encoder.minilm_files()
+    encode = text_encoder._word_piece_encoder(tokenizer_file)
+    ids, mask = encode("the handle of the fridge")
+    assert ids[0] == BERT_CLS_ID and ids[-1] == BERT_SEP_ID and 0 not in ids
+    assert mask == [1] * len(ids) and len(ids) == 7
+    long_ids, long_mask = encode("word " * 400)
+    assert len(long_ids) == len(long_mask) == text_encoder.MINILM_MAX_TOKENS
 
 
 def test_hashing_is_deterministic_across_processes_and_shares_spellings():

@@ -107,28 +107,52 @@ def minilm_files() -> tuple[Path, Path]:
     return model, tokenizer
 
 
+def _word_piece_encoder(tokenizer_file: Path) -> Callable[[str], tuple[list[int], list[int]]]:
+    """A function text -> (token ids, attention mask), truncated to MINILM_MAX_TOKENS and unpadded.
+
+    Works with both tokenizers APIs: before 1.0 (``enable_truncation`` / ``no_padding`` on the
+    ``Tokenizer``) and from 1.0 (``truncation`` / ``padding`` settings, then ``compile()``, whose
+    ``CompiledTokenizer`` encodes). Each text is encoded alone, so no padding is needed at all;
+    the shipped tokenizer.json would pad every text to 128 tokens.
+    """
+    import tokenizers
+
+    tokenizer = tokenizers.Tokenizer.from_file(str(tokenizer_file))
+    if hasattr(tokenizer, "compile"):  # tokenizers >= 1.0
+        tokenizer.truncation = tokenizers.Truncation(max_length=MINILM_MAX_TOKENS)
+        tokenizer.padding = None
+        encoder = tokenizer.compile()
+    else:  # tokenizers 0.x
+        tokenizer.enable_truncation(max_length=MINILM_MAX_TOKENS)
+        tokenizer.no_padding()
+        encoder = tokenizer
+
+    def encode(text: str) -> tuple[list[int], list[int]]:
+        enc = encoder.encode(text)
+        return list(enc.ids), list(enc.attention_mask)
+
+    return encode
+
+
 @functools.lru_cache(maxsize=1)
 def _minilm_runtime():
-    """(onnxruntime session, tokenizer, input names), loaded once per process."""
+    """(onnxruntime session, text -> (ids, mask) function, input names), loaded once per process."""
     try:
         import onnxruntime as ort
-        from tokenizers import Tokenizer
+        import tokenizers  # noqa: F401 - checked here so a missing package names the install line
     except ImportError as exc:
         raise EncoderUnavailableError(
             f"the minilm encoder needs onnxruntime and tokenizers ({exc}): pip install {MINILM_REQUIREMENTS}"
         ) from exc
     model, tokenizer_file = minilm_files()
-    tokenizer = Tokenizer.from_file(str(tokenizer_file))
-    # The shipped tokenizer.json pads every text to 128 tokens; pad to the longest in the batch instead.
-    tokenizer.enable_truncation(max_length=MINILM_MAX_TOKENS)
-    tokenizer.enable_padding(pad_id=0, pad_token="[PAD]")
+    encode = _word_piece_encoder(tokenizer_file)
     options = ort.SessionOptions()
     options.log_severity_level = 3
     # Intra-op threads: the machines are small and shared; two threads is as fast as more for short texts.
     options.intra_op_num_threads = 2
     session = ort.InferenceSession(str(model), sess_options=options, providers=["CPUExecutionProvider"])
     names = tuple(i.name for i in session.get_inputs())
-    return session, tokenizer, names
+    return session, encode, names
 
 
 class MiniLMEncoder(TextEncoder):
@@ -147,11 +171,12 @@ class MiniLMEncoder(TextEncoder):
         texts = check_texts(texts)
         if not texts:
             return np.zeros((0, self.dim), np.float32)
-        session, tokenizer, names = _minilm_runtime()
+        session, encode, names = _minilm_runtime()
         rows = []
-        for enc in tokenizer.encode_batch(texts):
-            ids = np.asarray([enc.ids], dtype=np.int64)
-            mask = np.asarray([enc.attention_mask], dtype=np.int64)
+        for text in texts:
+            token_ids, attention = encode(text)
+            ids = np.asarray([token_ids], dtype=np.int64)
+            mask = np.asarray([attention], dtype=np.int64)
             feeds = {"input_ids": ids, "attention_mask": mask}
             if "token_type_ids" in names:
                 feeds["token_type_ids"] = np.zeros_like(ids)
