@@ -51,3 +51,22 @@ class RobotModelError(ArtisgError):
 
 class EncoderUnavailableError(ArtisgError):
     """An encoder's model files or runtime packages are not installed."""
+
+
+class UnknownTargetError(InputError):
+    """A target phrase names nothing in the memory or scene: no node (or object) matches it well enough.
+
+    Attributes:
+        target: the phrase.
+        best: the best-matching node or object (its id, or its label), or None when there was none.
+        best_score: that match's cosine, or None.
+        threshold: the cosine a match needs.
+    """
+
+    def __init__(self, message: str, *, target: str, best: str | None = None, best_score: float | None = None,
+                 threshold: float | None = None):
+        self.target = target
+        self.best = best
+        self.best_score = best_score
+        self.threshold = threshold
+        super().__init__(message)

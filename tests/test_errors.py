@@ -7,13 +7,15 @@ from multiprocessing import get_context
 import pytest
 
 from artisg.demo.folder import DemoError
-from artisg.errors import ArtisgError, InputError, MemoryFileError
+from artisg.errors import ArtisgError, InputError, MemoryFileError, UnknownTargetError
 from artisg.scan.folder import ScanError
 from executor.errors import AmbiguousTarget, CollisionError, IKFailed, LimitViolation, TargetNotFound, Unreachable
 from robots.tracking_sphere import MarkerLayoutError
 
 ERRORS = [
     InputError("bad --n"),
+    UnknownTargetError("'toaster' names nothing in g.npz", target="toaster", best="stove_0", best_score=0.41,
+                       threshold=0.5),
     MemoryFileError("/m.json", "not a memory file"),
     DemoError("/demo", "missing frame image"),
     ScanError("/scan", "frame 3: NaN pose"),
@@ -44,3 +46,8 @@ def test_error_in_a_worker_reaches_the_parent_as_itself():
     with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
         with pytest.raises(DemoError, match="/demo/7: missing frame image"):
             pool.submit(_raise_demo_error, "/demo/7").result()
+
+
+def test_an_unknown_target_is_bad_input():
+    """The CLI's rule (docs/cli.md): a target that names nothing is an input error, exit 2."""
+    assert issubclass(UnknownTargetError, InputError)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
@@ -52,17 +54,40 @@ def add_parser(verbs) -> None:
     t.set_defaults(run=_tracking)
 
 
+def _check_choices(option: str, noun: str, given, allowed) -> None:
+    """Refuse values of `option` outside `allowed`, naming them and the allowed ones."""
+    bad = [g for g in given if g not in allowed]
+    if bad or not given:
+        named = f"{noun} {', '.join(map(repr, bad))}" if bad else f"{noun}: none given"
+        raise InputError(f"{option}: unknown {named}; choose from {', '.join(allowed)}")
+
+
 def _graph(args) -> int:
     from artisg.cli.main import print_json
-    from artisg.eval.graph_suite import DEFAULT_VARIANTS, run_graph_suite
+    from artisg.cli.scene_cmd import check_scene_name
+    from artisg.eval.graph_suite import DEFAULT_VARIANTS, VARIANTS, run_graph_suite
+    from artisg.features.text_encoder import ENCODERS
+    from artisg.sim.sensor_noise import NOISE_PRESETS
 
+    # Every argument is checked here: the suite scans for minutes before it would reach a bad one.
+    for scene in args.scenes:
+        check_scene_name(scene, option="--scenes")
     if any(s < 0 for s in args.seeds):
         raise InputError(f"--seeds must be >= 0, got {args.seeds}")
+    variants = args.variants or list(DEFAULT_VARIANTS)
+    _check_choices("--variants", "variant", variants, list(VARIANTS))
     if args.frames < 2:
         raise InputError(f"--frames must be >= 2, got {args.frames}")
+    _check_choices("--noise", "noise preset", [args.noise], NOISE_PRESETS)
+    if args.k < 1:
+        raise InputError(f"--k must be >= 1, got {args.k}")
+    _check_choices("--encoder", "encoder", [args.encoder], list(ENCODERS))
     if not 1.0 <= args.demo_fps <= 120.0:
         raise InputError(f"--demo-fps must be in 1..120 Hz, got {args.demo_fps}")
-    variants = args.variants or list(DEFAULT_VARIANTS)
+    if args.demo_open_s is not None and not 0.0 < args.demo_open_s < float("inf"):
+        raise InputError(f"--demo-open-s must be > 0 s, got {args.demo_open_s}")
+    if args.work_dir is not None and not os.path.isdir(args.work_dir):
+        raise InputError(f"--work-dir {args.work_dir} is not an existing folder")
     from artisg.cli.run_record import finish_run, open_run
     from artisg.recording.eval import record_graph_eval
 
@@ -84,8 +109,10 @@ def _graph(args) -> int:
 
 def _tracking(args) -> int:
     from artisg.cli.main import print_json
-    from artisg.eval.tracking_suite import run_tracking_suite, tracking_table
+    from artisg.eval.tracking_suite import METHODS, VIEWS, run_tracking_suite, tracking_table
 
+    _check_choices("--views", "view", args.views, VIEWS)
+    _check_choices("--methods", "method", args.methods, METHODS)
     if args.n < 1:
         raise InputError(f"--n must be >= 1, got {args.n}")
     if not 0 <= args.fault_n <= args.n:

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError
+from artisg.errors import InputError, UnknownTargetError
 
 METHODS = ("memory", "static", "pull")
 DEFAULT_SCENE = "kitchen"
@@ -42,25 +42,33 @@ def memory_cache_dir() -> Path:
 
 def _open(args) -> int:
     from artisg.cli.main import EXIT_OK, EXIT_TASK_FAILED, print_json
-    from artisg.memory import load_graph
 
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if not args.target.strip():
         raise InputError("the target is empty; name what to open, e.g. \"microwave\"")
+    from artisg.cli.query_cmd import check_target
     from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.open_eval import run_open
+    from artisg.memory import load_graph
+    from artisg.query import graph_encoder_name
     from artisg.recording.execution import record_open
     from artisg.sim.scene import build_scene
+    from executor.retrieve import cached_encoder
 
-    scene = build_scene(args.scene, seed=args.seed)
-    run, rec = open_run(args, "open")
-    progress = not args.json
+    # The target is checked against the memory, or the scene, before any planning or building.
     if args.graph is not None:
         graph = load_graph(args.graph)
         _check_graph_scene(graph, args)
+        check_target(graph, args.target, cached_encoder(graph_encoder_name(graph)), where=str(args.graph))
+        scene = build_scene(args.scene, seed=args.seed)
     else:
-        graph = _memory_for(scene, args, progress)
+        scene = build_scene(args.scene, seed=args.seed)
+        obj = scene_object(scene, args.target)
+    run, rec = open_run(args, "open")
+    progress = not args.json
+    if args.graph is None:
+        graph = _memory_for(scene, obj, args, progress)
     result = run_open(scene, graph, args.target, method=args.method, seed=args.seed, progress=progress)
     doc = result.as_dict()
     record_open(rec, result.plan, result.report, doc, graph=graph)
@@ -84,14 +92,50 @@ def _check_graph_scene(graph, args) -> None:
                          f"--seed {args.seed}; pass the matching --scene/--seed")
 
 
-def _memory_for(scene, args, progress: bool):
-    """The memory of `scene` with the target's object demonstrated: cached, or built (scan, graph, demos)."""
+def scene_object(scene, target: str):
+    """The object of `scene` (truth) that `target` names, for the simulated person to demonstrate: the best
+    match of the target's phrases (as artisg.query parses them) against the names each object's category goes
+    by (artisg.features.object_text), with MiniLM and the planner's match threshold.
+
+    Raises:
+        UnknownTargetError: no object matches well enough.
+        InputError: the scene has nothing to open, or the object named has nothing to open.
+    """
+    import numpy as np
+
+    from artisg.features.node_text import object_text
+    from artisg.query import parse_query
+    from executor.retrieve import MATCH_THRESHOLD, cached_encoder
+
+    openable = sorted({o.label for o in scene.truth.objects if any(e.joint for e in o.elements)})
+    if not openable:
+        raise InputError(f"scene {scene.name!r} has no articulated object to open")
+    where = f"scene {scene.name!r} (seed {scene.truth.seed})"
+    enc = cached_encoder("minilm")
+    parsed = parse_query(target, sorted({e.label for e in scene.truth.elements}))
+    phrases = [p for p in (parsed.text, parsed.object_term) if p]
+    objects = list(scene.truth.objects)
+    cos = (enc.encode(phrases) @ enc.encode([object_text(o) for o in objects]).T).max(axis=0)
+    best = int(np.argmax(cos))
+    obj, score, threshold = objects[best], float(cos[best]), MATCH_THRESHOLD["minilm"]
+    if score < threshold:
+        raise UnknownTargetError(
+            f"{target!r} names nothing in {where}: the best match, the {obj.label} ({obj.id}), has cosine "
+            f"{score:.2f} < {threshold:.2f}; objects that open: {', '.join(openable)}",
+            target=target, best=obj.id, best_score=score, threshold=threshold)
+    if not any(e.joint for e in obj.elements):
+        raise InputError(f"{target!r} names the {obj.label} ({obj.id}) of {where}, which has nothing to open; "
+                         f"objects that open: {', '.join(openable)}")
+    return obj
+
+
+def _memory_for(scene, obj, args, progress: bool):
+    """The memory of `scene` with `obj` demonstrated: cached, or built (scan, graph, demos)."""
     import sys
 
     from artisg.memory import load_graph, save_graph
-    from artisg.sim.memory_builder import build_memory, object_to_demonstrate
+    from artisg.sim.memory_builder import build_memory
 
-    obj = object_to_demonstrate(scene, args.target)
     cache = memory_cache_dir() / f"{args.scene}-s{args.seed}-{obj.id}.npz"
     if cache.is_file() and not args.rebuild:
         if progress:

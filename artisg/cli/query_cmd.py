@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from artisg.errors import InputError
+from artisg.errors import InputError, UnknownTargetError
 
 DEFAULT_TOP = 5
 
@@ -32,7 +32,42 @@ def run_query(path, text: str, top: int = DEFAULT_TOP, encoder: str | None = Non
     name = graph_encoder_name(graph)
     if encoder is not None and encoder != name:
         raise InputError(f"{path}: the graph was embedded with encoder {name!r}, not {encoder!r}: use --encoder {name}")
-    return query_graph(graph, text, get_encoder(name), top=top)
+    text_encoder = get_encoder(name)
+    results = query_graph(graph, text, text_encoder, top=top)
+    check_target(graph, text, text_encoder, where=str(path))
+    return results
+
+
+def target_match(graph, text: str, encoder) -> tuple[str, float]:
+    """The node whose feature best matches the phrases of `text` (the whole phrase, and the words naming the
+    object) and that cosine: the measure by which executor.retrieve decides that nothing matches."""
+    import numpy as np
+
+    from artisg.query import parse_query
+
+    parsed = parse_query(text, sorted({e.label for e in graph.elements.values()}))
+    phrases = [p for p in (parsed.text, parsed.object_term) if p]
+    nodes = [*graph.objects.values(), *graph.elements.values()]
+    cos = (encoder.encode(phrases) @ np.stack([n.feature for n in nodes]).astype(float).T).max(axis=0)
+    best = int(np.argmax(cos))
+    return nodes[best].id, float(cos[best])
+
+
+def check_target(graph, text: str, encoder, *, where: str) -> None:
+    """Refuse a target that names nothing in the graph: bad input, before any work is done with it.
+
+    Raises:
+        UnknownTargetError: no node matches `text` with the planner's match threshold (MATCH_THRESHOLD).
+    """
+    from executor.retrieve import DEFAULT_MATCH_THRESHOLD, MATCH_THRESHOLD
+
+    threshold = MATCH_THRESHOLD.get(encoder.name, DEFAULT_MATCH_THRESHOLD)
+    best, score = target_match(graph, text, encoder)
+    if score < threshold:
+        labels = ", ".join(sorted({o.label for o in graph.objects.values()}))
+        raise UnknownTargetError(
+            f"{text!r} names nothing in {where}: the best match, {best}, has cosine {score:.2f} < {threshold:.2f} "
+            f"({encoder.name}); its objects: {labels}", target=text, best=best, best_score=score, threshold=threshold)
 
 
 def results_document(results) -> dict:

@@ -11,6 +11,8 @@ A command does::
 a run is open, what the command prints on stdout and stderr is also written to its log.txt.
 `close_runs()` (called by artisg.cli.main.main when the command returns or raises) closes
 the recording, the log, and writes a result.json saying "no result" if the command wrote none.
+`write_error_report(text)` keeps the traceback of an internal error: in the open run's error.txt,
+else in a new logs/error-<stamp>-<pid>.txt.
 """
 
 from __future__ import annotations
@@ -19,14 +21,20 @@ import argparse
 import atexit
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
 
-from artisg.errors import InputError
+from artisg.atomic import atomic_write_bytes
+from artisg.errors import ArtisgError, InputError
 from artisg.recording.recorder import Recorder
-from artisg.recording.run_dir import RunDir, TextLogTee
+from artisg.recording.run_dir import STAMP_FORMAT, RunDir, TextLogTee, logs_root
 
 NO_RECORD_ENV = "ARTISG_NO_RECORD"
+ERROR_FILE = "error.txt"  # in a run folder: the traceback of the internal error that ended the run
+NO_RESULT_SUMMARY = "no result: the command failed or was interrupted"
 
 
 @dataclass
@@ -111,8 +119,34 @@ def finish_run(run: RunDir | None, result: dict | None, *, summary: str = "") ->
         run.write_result(result, summary=summary)
 
 
-def close_runs() -> None:
-    """Close every open run, newest first: recording, stdout/stderr tee, log.txt, a placeholder result.json."""
+def write_error_report(text: str) -> Path:
+    """Write `text` (an internal error's traceback) atomically where the user can find it; returns that path.
+
+    The newest open run folder's error.txt; without one (--no-record, or the error came before a run
+    opened), or when that fails, a new error-<stamp>-<pid>.txt in the logs folder, else in the system
+    temporary folder.
+
+    Raises:
+        OSError or ArtisgError: none of those could be written (the last failure).
+    """
+    data = text.encode("utf-8", "backslashreplace")
+    targets = [e.run.path / ERROR_FILE for e in reversed(_OPEN) if e.run is not None][:1]
+    name = f"error-{datetime.now().strftime(STAMP_FORMAT)}-{os.getpid()}.txt"
+    targets += [lambda: logs_root() / name, lambda: Path(tempfile.gettempdir()) / f"artisg-{name}"]
+    failure: Exception | None = None
+    for target in targets:
+        try:
+            path = target() if callable(target) else target
+            path.parent.mkdir(parents=True, exist_ok=True)
+            return atomic_write_bytes(path, data)
+        except (OSError, ArtisgError) as exc:
+            failure = exc
+    raise failure
+
+
+def close_runs(summary: str = NO_RESULT_SUMMARY) -> None:
+    """Close every open run, newest first: recording, stdout/stderr tee, log.txt, and a placeholder
+    result.json saying `summary` where the command wrote none."""
     while _OPEN:
         entry = _OPEN.pop()
         try:
@@ -126,7 +160,7 @@ def close_runs() -> None:
                         setattr(sys, name, original)
                 entry.log_file.close()
             if entry.run is not None and not entry.finished:
-                entry.run.write_result(None, summary="no result: the command failed or was interrupted",
+                entry.run.write_result(None, summary=summary,
                                        duration_s=time.perf_counter() - entry.t0, argv=entry.argv)
         if entry.run is not None and entry.run.has_recording and sys.stderr.isatty():
             sys.stderr.write(f"recorded {entry.run.path} (watch it: artisg review {entry.run.path})\n")

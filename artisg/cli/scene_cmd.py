@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from artisg.errors import InputError
+from artisg.errors import InputError, SceneError
 
 MAX_IMAGE_SIDE_PX = 4096
 
@@ -27,6 +27,20 @@ def add_parser(verbs) -> None:
     render.add_argument("--camera", default="overview", help="camera name in the scene (default overview)")
     render.add_argument("--json", action="store_true", help="print one JSON document")
     render.set_defaults(run=_render)
+
+
+def check_scene_name(name: str, option: str = "SCENE") -> None:
+    """Refuse a scene that is neither a built-in family nor a user MJCF file, before any work.
+
+    Raises:
+        SceneError: naming the scene and the valid families.
+    """
+    from artisg.sim.scene import SCENE_FAMILIES, scene_names
+
+    if name in SCENE_FAMILIES or Path(name).is_file():
+        return
+    raise SceneError(f"{option}: unknown scene {name!r}; choose from {', '.join(scene_names())} "
+                     f"or give a user MJCF file (docs/user_scenes.md)")
 
 
 def _list(args) -> int:
