@@ -57,8 +57,6 @@ def test_usage_error_is_one_line_exit_2():
     assert out.stderr.count("\n") == 1 and "invalid choice" in out.stderr
 
 
-
-
 INTERNAL_LINE = re.compile(r"^artisg: internal error: ZeroDivisionError: boom\\nsecond line \(details: (?P<path>.+)\)\n$")
 
 
