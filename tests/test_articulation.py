@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from artisg.articulation import EstimatorOptions, estimate_articulation, estimate_from_trajectory, load_track
 from artisg.articulation.circle import Circle, kasa_circle
+from artisg.articulation import track_file
 from artisg.articulation.estimator import thin_track
 from artisg.articulation.revolute_fit import FixedAxisCircleProblem, RevoluteProblem, fit_revolute
 from artisg.articulation.robust import LOSSES, robust_least_squares
@@ -336,10 +337,10 @@ def test_load_track_pose_rows_ignore_marker_size(tmp_path):
     "text, match",
     [
         ("0 0 0\n1 1 1\n", "2 pose rows, a track needs at least 3"),
-        ("0 0 0\n1 x 1\n2 2 2\n", r"track.txt:2: non-numeric"),
-        ("0 0 0\n1 nan 1\n2 2 2\n", r"track.txt:2: non-finite"),
+        ("0 0 0\n1 x 1\n2 2 2\n", r"track.txt:2: 'x' is not a plain decimal number"),
+        ("0 0 0\n1 nan 1\n2 2 2\n", r"track.txt:2: 'nan' is not a plain decimal number"),
         ("0 0 0\n1 1\n2 2 2\n", r"track.txt:2: 2 columns, need at least 3"),
-        ("0 0 0 0 0 0 1\n1 1 1 0 0 0 1\n2 2 2 0 0 0 2\n", r"track.txt:3: quaternion .* norm 2.000000"),
+        ("0 0 0 0 0 0 1\n1 1 1 0 0 0 1\n2 2 2 0 0 0 2\n", r"track.txt:3: quaternion .* norm 2, must be 1"),
         ("0 0 0 0 0 0 1\n1 1 1\n2 2 2 0 0 0 1\n", r"track.txt:2: 3 columns, but line 1 has a quaternion"),
     ],
 )
@@ -353,6 +354,126 @@ def test_load_track_missing_file(tmp_path):
         load_track(tmp_path / "nope.txt")
     with pytest.raises(InputError, match="directory"):
         load_track(tmp_path)
+    with pytest.raises(InputError, match="track file"):  # the OS refuses the name: OSError before
+        load_track(tmp_path / ("a" * 5000))
+
+
+def _one_line_input_error(path, match) -> str:
+    """The InputError message of load_track(path): one line, naming the file, matching `match`."""
+    with pytest.raises(InputError, match=match) as err:
+        load_track(path)
+    msg = str(err.value)
+    assert "\n" not in msg and str(path) in msg
+    return msg
+
+
+@pytest.mark.parametrize("value", ["1e160", "-1e160", "1e999", "1000.5"])
+def test_load_track_refuses_coordinates_beyond_the_physical_bound(tmp_path, value):
+    # 1e160 loaded and overflowed in thin_track (OverflowError); 1e999 is a plain number that float() makes inf.
+    _one_line_input_error(_write(tmp_path, f"0 0 0\n{value} 0 0\n0 1 0\n"),
+                          rf"track.txt:2: coordinate .* beyond \+-{track_file.MAX_COORDINATE:g} m")
+
+
+def test_estimator_refuses_positions_beyond_the_physical_bound():
+    # estimate_articulation raised OverflowError in thin_track.
+    P = np.array([[0.0, 0.0, 0.0], [1e160, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    with pytest.raises(InputError, match=r"positions beyond \+-1000 m \(row 1: 1e\+160 m\)"):
+        estimate_articulation(P)
+
+
+def test_load_track_accepts_coordinates_at_the_bound(tmp_path):
+    P, _ = load_track(_write(tmp_path, f"0 0 0\n{track_file.MAX_COORDINATE} 0 0\n0 -1e3 0\n"))
+    assert np.abs(P).max() == track_file.MAX_COORDINATE
+
+
+def test_load_track_refuses_huge_quaternion_components_without_overflow(tmp_path):
+    text = "0 0 0 0 0 0 1\n1 0 0 1e300 1e300 0 1\n2 0 0 0 0 0 1\n"
+    _one_line_input_error(_write(tmp_path, text), r"track.txt:2: quaternion .* norm 1.41421e\+300")
+
+
+def test_load_track_binary_file_is_refused_without_echoing_it(tmp_path):
+    # A line of NUL bytes was echoed whole in the message (419 MB of stderr for a 100 MB line).
+    path = tmp_path / "track.txt"
+    path.write_bytes(b"0 0 0\n" + b"\0" * 2_000_000 + b"\n1 1 1\n")
+    msg = _one_line_input_error(path, r"track.txt: binary file \(NUL byte at offset 6\)")
+    assert len(msg) < len(str(path)) + 200
+
+
+def test_load_track_non_utf8_file_is_refused(tmp_path):
+    path = tmp_path / "track.txt"
+    path.write_bytes(b"0 0 0\n1 1 \xff\n")
+    _one_line_input_error(path, r"track.txt: not UTF-8 text \(byte 0xff at offset 10\)")
+
+
+def test_load_track_quotes_a_short_escaped_excerpt_of_a_long_bad_line(tmp_path):
+    path = _write(tmp_path, "0 0 0\n" + "\x01" * 1_000_000 + "\n")
+    msg = _one_line_input_error(path, r"track.txt:2: '\\x01\\x01.*\.\.\. is not a plain decimal number")
+    quoted = msg.split(": ", 2)[2].split(" is not")[0]
+    assert len(quoted) <= track_file.EXCERPT_CHARS
+
+
+def test_load_track_refuses_files_over_the_size_limit(tmp_path, monkeypatch):
+    path = _write(tmp_path, "0 0 0\n1 0 0\n2 0 0\n")  # 18 bytes
+    monkeypatch.setattr(track_file, "MAX_TRACK_BYTES", 17)
+    _one_line_input_error(path, "track.txt: track file larger than")
+    monkeypatch.setattr(track_file, "MAX_TRACK_BYTES", 18)
+    assert load_track(path)[0].shape == (3, 3)
+
+
+def test_load_track_size_limit_is_generous_for_real_tracks():
+    # Half an hour of 9-column "%.6f" rows at 100 Hz.
+    assert track_file.MAX_TRACK_BYTES >= 30 * 60 * 100 * 9 * 9
+
+
+@pytest.mark.parametrize("value", ["1_0", "nan", "NaN", "inf", "-inf", "+Infinity", "0x10", "1e5_0", "1,5",
+                                   "\u0661", "1.5f", "1e", ".", "--1", "1.0.0", "0b1", "1j"])
+def test_load_track_accepts_only_plain_decimal_numbers(tmp_path, value):
+    # float() takes "1_0" as 10, and nan, inf and Arabic-Indic digits.
+    _one_line_input_error(_write(tmp_path, f"0 0 0\n{value} 0 0\n0 1 0\n"), r"track.txt:2: .* is not a plain decimal")
+
+
+@pytest.mark.parametrize("value, expected", [("10", 10.0), ("-1.5e-3", -1.5e-3), ("+.5", 0.5), ("3.", 3.0),
+                                             ("2E2", 200.0), ("007", 7.0)])
+def test_load_track_reads_decimal_and_scientific_notation(tmp_path, value, expected):
+    P, _ = load_track(_write(tmp_path, f"0 0 0\n{value}\t0 0\r\n0 1 0\n"))
+    assert P[1, 0] == expected
+
+
+def test_load_track_unicode_space_is_not_a_separator(tmp_path):
+    _one_line_input_error(_write(tmp_path, "0 0 0\n1\u30000 0\n0 1 0\n"), r"track.txt:2: '1\\u30000'")
+
+
+def test_a_track_that_does_not_move_names_the_file(tmp_path, capsys):
+    path = _write(tmp_path, "0.5 0.5 0.5\n" * 10)
+    _one_line_input_error(path, r"track.txt: the track does not move")
+    with pytest.raises(InputError, match=r"track.txt: the track does not move"):
+        _cli(["estimate", str(path)])
+
+
+def test_estimate_track_file_names_the_file_when_the_estimator_refuses_the_track(tmp_path):
+    # It moves, but only two distinct poses remain after thinning: refused inside estimate_articulation.
+    path = _write(tmp_path, "0 0 0\n0 0 0\n0 0 0\n1 0 0\n1 0 0\n1 0 0\n")
+    assert load_track(path)[0].shape == (6, 3)
+    with pytest.raises(InputError, match=r"track.txt: only 2 distinct poses") as err:
+        track_file.estimate_track_file(path)
+    assert "\n" not in str(err.value)
+
+
+def test_estimate_track_file_is_load_then_estimate(tmp_path):
+    track = revolute_track(np.random.default_rng(2), radius=0.4, angle=1.2, axis=(0.0, 0.0, 1.0), n=80)
+    path = tmp_path / "door.txt"
+    np.savetxt(path, track.positions)
+    est = track_file.estimate_track_file(path, EstimatorOptions(seed=3))
+    ref = estimate_articulation(*load_track(path), options=EstimatorOptions(seed=3))
+    assert est.type == ref.type == "revolute" and np.array_equal(est.axis_direction, ref.axis_direction)
+
+
+def test_load_track_file_name_with_a_newline_stays_one_line(tmp_path):
+    path = tmp_path / "a\nb.txt"
+    path.write_text("0 0 0\n1 0 0\n")
+    with pytest.raises(InputError, match="pose rows") as err:
+        load_track(path)
+    assert "\n" not in str(err.value)
 
 
 # --- CLI ---

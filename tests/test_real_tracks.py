@@ -35,6 +35,25 @@ def _runs(folder):
     return sorted((PR2 / folder).glob("*.log")) if PR2.is_dir() else []
 
 
+ALL_TRACKS = sorted(PR2.glob("*/*.log")) + [DATA / "door.txt", DATA / "drawer.txt"] if PR2.is_dir() else []
+
+
+@pytest.mark.parametrize("path", ALL_TRACKS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_real_track_loads_as_numpy_reads_it(path):
+    """The strict track reader (plain decimal numbers only, bounded coordinates and size) takes every real
+    track, and reads the same numbers as np.loadtxt, the reference; the tracks are far inside the limits."""
+    from artisg.articulation import track_file
+
+    P, Q = load_track(path)
+    ref = np.loadtxt(path)
+    assert np.array_equal(P, ref[:, :3]) and np.all(np.isfinite(P))
+    assert (Q is None) == (ref.shape[1] < 7)
+    if Q is not None:
+        assert np.allclose(Q, ref[:, 3:7] / np.linalg.norm(ref[:, 3:7], axis=1, keepdims=True), rtol=0, atol=1e-12)
+    assert np.abs(P).max() < track_file.MAX_COORDINATE / 100
+    assert path.stat().st_size < track_file.MAX_TRACK_BYTES / 100
+
+
 def _estimate(path):
     positions, quaternions = load_track(path)
     return estimate_articulation(positions, quaternions)

@@ -28,6 +28,9 @@ from artisg.memory.articulation import QUAT_NORM_TOL, Articulation, Trajectory
 
 # A track whose robust extent is below this does not move [m].
 MIN_TRACK_EXTENT = 1e-6
+# Largest coordinate magnitude of a track [m]: a kilometre is beyond any room-scale demonstration, and its
+# squares stay far from float overflow in the fits (1e160 overflowed thin_track).
+MAX_COORDINATE = 1e3
 # Percentiles bounding the robust extent of a track along its principal direction.
 EXTENT_PERCENTILES = (2.0, 98.0)
 # Poses in the running median through which the opening is measured.
@@ -186,8 +189,9 @@ def estimate_articulation(
     docs/articulation.md.
 
     Raises:
-        InputError: wrong shapes, non-finite values, non-unit quaternions, fewer than 3
-            poses, a track that does not move, or an unknown joint_type.
+        InputError: wrong shapes, non-finite values, positions beyond MAX_COORDINATE,
+            non-unit quaternions, fewer than 3 poses, a track that does not move, or an unknown
+            joint_type.
         DegenerateFitError: joint_type "revolute" and no circle can be fitted.
     """
     if joint_type is not None and joint_type not in JOINT_TYPES:
@@ -300,6 +304,10 @@ def _validated(positions, quaternions) -> tuple[np.ndarray, np.ndarray | None]:
         raise InputError(f"a track needs at least 3 poses, got {len(P)}")
     if not np.all(np.isfinite(P)):
         raise InputError(f"positions contain NaN or inf (row {int(np.argmax(~np.isfinite(P).all(axis=1)))})")
+    if np.abs(P).max() > MAX_COORDINATE:
+        row = int(np.argmax(np.abs(P).max(axis=1)))
+        raise InputError(f"positions beyond +-{MAX_COORDINATE:g} m (row {row}: {np.abs(P[row]).max():.3g} m); "
+                         "a track is in metres, room scale")
     if quaternions is None:
         return P, None
     Q = np.asarray(quaternions, dtype=float)
