@@ -287,3 +287,56 @@ def test_the_next_write_and_the_next_check_sweep_a_killed_runs_leftovers(tmp_pat
         if isinstance(made, Path) and made.name.endswith(".tmp"):
             made.rmdir()
     assert _leftovers(tmp_path) == [] and path.read_bytes() == b"new"
+
+
+# ------------------------------------------------------------------------------- the commands check first
+FILE_COMMANDS = {  # each with inputs that do not exist: the output is checked before any input is read
+    "build": lambda out: ["build", "no_scan", "--out", out, "--encoder", "hashing"],
+    "memory": lambda out: ["memory", "tabletop", "--out", out, "--encoder", "hashing"],
+    "refine": lambda out: ["refine", "no_graph.npz", "no_demo", "--out", out],
+    "track": lambda out: ["track", "no_demo", "--out", out],
+}
+FOLDER_COMMANDS = {
+    "scan": lambda out: ["scan", "tabletop", "--out", out],
+    "demo": lambda out: ["demo", "tabletop", "--element", "drawer_0/handle_0", "--out", out],
+}
+
+
+def _run(argv, capsys) -> str:
+    from artisg.cli.main import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("artisg: error: ") and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("command", sorted(FILE_COMMANDS))
+def test_file_commands_refuse_an_unwritable_out_before_the_work(command, tmp_path, capsys, monkeypatch):
+    argv = FILE_COMMANDS[command]
+    assert "/dev/full: is not a regular file" in _run(argv("/dev/full"), capsys)
+    assert "does not exist" in _run(argv(str(tmp_path / "missing" / "g.npz")), capsys)
+    assert "is a folder" in _run(argv(str(tmp_path)), capsys)
+    path = _previous(tmp_path)
+
+    def mkstemp(*a, **kw):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    monkeypatch.setattr(atomic.tempfile, "mkstemp", mkstemp)
+    err = _run(argv(str(path)), capsys)
+    assert f"{path}: cannot be written: Read-only file system (EROFS); the previous output is unchanged" in err
+    assert path.read_bytes() == OLD and _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("command", sorted(FOLDER_COMMANDS))
+def test_folder_commands_refuse_an_unwritable_out_before_rendering(command, tmp_path, capsys, monkeypatch):
+    argv = FOLDER_COMMANDS[command]
+    assert "does not exist" in _run(argv(str(tmp_path / "missing" / "scan")), capsys)
+    assert "exists and is not a folder" in _run(argv(str(_previous(tmp_path))), capsys)
+
+    def mkdtemp(*a, **kw):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic.tempfile, "mkdtemp", mkdtemp)
+    assert "cannot be written: No space left on device (ENOSPC)" in _run(argv(str(tmp_path / "out")), capsys)
+    assert not (tmp_path / "out").exists() and _leftovers(tmp_path) == []

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError
+from artisg.errors import InputError, MemoryFileError
 
 SEGMENTERS = ("labels", "geometric")
 SELECTIONS = ("topk", "random")  # mirrors artisg.graph.frame_selection.SELECTIONS without importing it
@@ -42,12 +42,12 @@ def _build(args) -> int:
         raise InputError(f"--k must be >= 1, got {args.k}")
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
-    if not args.out.parent.is_dir():
-        raise InputError(f"--out folder {args.out.parent} does not exist")
-    if args.out.is_dir():
-        raise InputError(f"--out {args.out} is a folder; give a file path such as graph.npz")
 
     import numpy as np
+
+    from artisg.atomic import check_output
+
+    check_output(args.out, error=MemoryFileError)  # a folder that refuses the file fails now, not after the build
 
     from artisg.cli.graph_cmd import graph_document
     from artisg.graph.builder import build_graph

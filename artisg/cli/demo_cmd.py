@@ -63,12 +63,15 @@ def _demo(args) -> int:
     lo, hi = OPEN_DURATION_LIMITS_S
     if args.duration is not None and not lo <= args.duration <= hi:
         raise InputError(f"--duration must be between {lo} and {hi} s, got {args.duration}")
-    if not args.out.parent.is_dir():
-        raise InputError(f"--out folder's parent {args.out.parent} does not exist")
-    if args.truth is not None and not args.truth.parent.is_dir():
-        raise InputError(f"--truth folder {args.truth.parent} does not exist")
 
     import numpy as np
+
+    from artisg.atomic import check_output, write_errors
+    from artisg.demo.folder import DemoError
+
+    check_output(args.out, folder=True, error=DemoError)  # a folder that refuses the demo fails before rendering
+    if args.truth is not None:
+        check_output(args.truth)
 
     from artisg.cli.run_record import finish_run, open_run
     from artisg.demo import load_demo
@@ -81,10 +84,11 @@ def _demo(args) -> int:
     element = resolve_element(scene, element_id=args.element, object_label=args.object)
     faults = DemoFaults.from_names(args.fault)
     run, recorder = open_run(args, "demo")
-    out = demonstrate(scene, args.out, element_id=element.id, view=args.view, registration=args.registration,
-                      rng=np.random.default_rng([DEMO_RNG_TAG, demo_seed]), faults=faults,
-                      noise=SensorNoise.preset(args.noise), open_duration_s=args.duration,
-                      progress=not args.json, truth_path=args.truth)
+    with write_errors(args.out, DemoError):  # a disk that fills or fails mid-demo: one line, the old folder kept
+        out = demonstrate(scene, args.out, element_id=element.id, view=args.view, registration=args.registration,
+                          rng=np.random.default_rng([DEMO_RNG_TAG, demo_seed]), faults=faults,
+                          noise=SensorNoise.preset(args.noise), open_duration_s=args.duration,
+                          progress=not args.json, truth_path=args.truth)
     if recorder.enabled:  # what the folder holds, read back as perception reads it (no ground truth)
         record_demo(recorder, load_demo(out))
     doc = {"demo": str(out), "scene": args.scene, "seed": args.seed, "demo_seed": demo_seed,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError
+from artisg.errors import InputError, MemoryFileError
 
 # Mirrors of artisg.sim.memory_builder / demonstrator constants, so that building the parser imports no renderer.
 DEFAULT_FRAMES = 160
@@ -48,11 +48,10 @@ def _memory(args) -> int:
         raise InputError(f"--frames must be >= 2, got {args.frames}")
     if not 1.0 <= args.demo_fps <= MAX_DEMO_FPS:
         raise InputError(f"--demo-fps must be in 1..{MAX_DEMO_FPS:g} Hz, got {args.demo_fps}")
-    if not args.out.parent.is_dir():
-        raise InputError(f"--out folder {args.out.parent} does not exist")
-    if args.out.is_dir():
-        raise InputError(f"--out {args.out} is a folder; give a file path such as graph.npz")
 
+    from artisg.atomic import check_output
+
+    check_output(args.out, error=MemoryFileError)  # a folder that refuses the file fails now, not after the build
     from artisg.cli.graph_cmd import graph_document
     from artisg.cli.run_record import finish_run, open_run
     from artisg.memory import save_graph
@@ -65,7 +64,8 @@ def _memory(args) -> int:
     run, recorder = open_run(args, "memory")
     result = build_memory(scene, seed=args.seed, n_frames=args.frames, elements=args.elements,
                           work_dir=args.work_dir, encoder=None if args.encoder == "none" else args.encoder,
-                          registration=args.registration, demo_fps=args.demo_fps, progress=not args.json)
+                          registration=args.registration, demo_fps=args.demo_fps, progress=not args.json,
+                          scratch_beside=args.out)  # scratch on the output's disk, swept there if a run is killed
     save_graph(result.graph, args.out)
     record_graph(recorder, result.static_graph, root="graph_built")  # the scan's graph, before refinement
     record_graph(recorder, result.graph)  # refined: the demonstrated trajectories and axes attached

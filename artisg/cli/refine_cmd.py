@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from artisg.cli.run_record import add_record_options
-from artisg.errors import ArtisgError, InputError
+from artisg.errors import ArtisgError, MemoryFileError
 
 
 def add_parser(verbs) -> None:
@@ -42,10 +42,9 @@ def _refine(args) -> int:
     from artisg.recording.graph import record_graph
     from artisg.recording.refine import record_refinement
 
-    if not args.out.parent.is_dir():
-        raise InputError(f"--out folder {args.out.parent} does not exist")
-    if args.out.is_dir():
-        raise InputError(f"--out {args.out} is a folder; give a file path such as graph.npz")
+    from artisg.atomic import check_output
+
+    check_output(args.out, error=MemoryFileError)  # a folder that refuses the file fails now, not after tracking
     params = RefineParams() if args.attach_distance is None else RefineParams(attach_distance_m=args.attach_distance)
     graph = load_graph(args.graph)
     demos, errors = [], []

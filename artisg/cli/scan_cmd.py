@@ -46,12 +46,15 @@ def _scan(args) -> int:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if not 1 <= args.frames <= MAX_FRAMES:
         raise InputError(f"--frames must be between 1 and {MAX_FRAMES}, got {args.frames}")
-    if not args.out.parent.is_dir():
-        raise InputError(f"--out folder's parent {args.out.parent} does not exist")
-    if args.truth is not None and not args.truth.parent.is_dir():
-        raise InputError(f"--truth folder {args.truth.parent} does not exist")
 
     import numpy as np
+
+    from artisg.atomic import check_output, write_errors
+    from artisg.scan.folder import ScanError
+
+    check_output(args.out, folder=True, error=ScanError)  # a folder that refuses the scan fails before rendering
+    if args.truth is not None:
+        check_output(args.truth)
 
     from artisg.cli.run_record import finish_run, open_run
     from artisg.recording.scan import record_scan
@@ -62,9 +65,10 @@ def _scan(args) -> int:
     noise = SensorNoise.preset(args.noise)
     scene = build_scene(args.scene, seed=args.seed)
     run, recorder = open_run(args, "scan")
-    out = scan_scene(scene, args.out, n_frames=args.frames, noise=noise,
-                     rng=np.random.default_rng([SCAN_RNG_TAG, args.seed]), with_instances=not args.no_instances,
-                     progress=not args.json, truth_path=args.truth)
+    with write_errors(args.out, ScanError):  # a disk that fills or fails mid-scan: one line, the old scan kept
+        out = scan_scene(scene, args.out, n_frames=args.frames, noise=noise,
+                         rng=np.random.default_rng([SCAN_RNG_TAG, args.seed]), with_instances=not args.no_instances,
+                         progress=not args.json, truth_path=args.truth)
     record_scan(recorder, out)
     doc = {"scan": str(out), "frames": args.frames, "scene": args.scene, "seed": args.seed, "noise": args.noise}
     if args.truth is not None:

@@ -39,7 +39,7 @@ def track_text(trajectory) -> str:
 
 
 def _track(args) -> int:
-    from artisg.atomic import atomic_write_bytes
+    from artisg.atomic import atomic_write_bytes, check_output
     from artisg.cli.estimate_cmd import estimate_document
     from artisg.cli.main import print_json
     from artisg.cli.run_record import finish_run, open_run
@@ -47,6 +47,8 @@ def _track(args) -> int:
     from artisg.recording.tracking import record_tracking
     from artisg.tracking import TrackOptions, track_demo
 
+    if args.out:
+        check_output(args.out)  # a folder that refuses the track file fails now, not after tracking
     options = TrackOptions(refinement=args.refinement, smooth=not args.no_smooth)
     demo = load_demo(args.demo)
     run, recorder = open_run(args, "track")

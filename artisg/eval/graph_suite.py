@@ -4,7 +4,6 @@ and the "with human" row (the static build refined with one demonstration per ar
 from __future__ import annotations
 
 import contextlib
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from artisg.atomic import scratch_dir
 from artisg.errors import InputError
 from artisg.eval.graph_eval import EVAL_VOXEL_M, OBJECT_TOLERANCE_M, TruthPoints, evaluate_graph, truth_points
 from artisg.features import embed_graph, get_encoder
@@ -192,8 +192,7 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
     cases = []
     if work_dir is not None and not Path(work_dir).is_dir():
         raise InputError(f"work folder {work_dir} does not exist")
-    with contextlib.nullcontext(str(work_dir)) if work_dir is not None else \
-            tempfile.TemporaryDirectory(prefix="artisg-eval-") as tmp:
+    with contextlib.nullcontext(str(work_dir)) if work_dir is not None else scratch_dir(name="artisg-eval") as tmp:
         for scene_name in scenes:
             for seed in settings.seeds:
                 scene = build_scene(scene_name, seed)

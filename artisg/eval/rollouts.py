@@ -16,11 +16,9 @@ cabinet with a knob, which does not show on which side the door hinges.
 from __future__ import annotations
 
 import math
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -133,9 +131,9 @@ def run_case(case: RolloutCase, methods: Sequence[str] = METHODS, scan_frames: i
     joint = {j.name: j for j in scene.truth.joints}[truth.joint]
     out: dict = {"case": asdict(case) | {"group": case.group}, "methods": {}}
     try:
-        with tempfile.TemporaryDirectory(prefix="artisg-rollout-") as tmp:
-            built = build_memory(scene, seed=case.seed, n_frames=scan_frames, elements=[case.element_id],
-                                 work_dir=Path(tmp) / "memory", progress=False)
+        # work_dir None: build_memory's scratch folder, removed afterwards and swept if a killed run left it
+        built = build_memory(scene, seed=case.seed, n_frames=scan_frames, elements=[case.element_id],
+                             progress=False)
     except ArtisgError as exc:
         out["memory_error"] = f"{type(exc).__name__}: {exc}"
         for m in methods:

@@ -42,10 +42,10 @@ is measured separately (``anchor_from_scan`` in docs/results.md).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -54,6 +54,7 @@ from typing import Sequence
 
 import numpy as np
 
+from artisg.atomic import scratch_dir
 from artisg.errors import ArtisgError, InputError
 from artisg.progress import progress as progress_bar
 
@@ -337,17 +338,16 @@ def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, meth
     if not 0 <= n_fault_per_type <= n_per_type:
         raise InputError(f"fault cases per type must be in 0..{n_per_type}, got {n_fault_per_type}")
     cases = tracking_cases(n_per_type)
-    tmp = None
-    if work_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix="artisg-eval-tracking-")
-        work_dir = tmp.name
-    work = Path(work_dir)
-    work.mkdir(parents=True, exist_ok=True)
-    jobs = [(c, v, str(work), tuple(methods)) for v in views for c in cases]
-    fault_cases = [c for t in JOINT_TYPES for c in [c for c in cases if c.joint_type == t][:n_fault_per_type]]
-    jobs += [(c, FAULT_SET, str(work), tuple(methods)) for c in fault_cases]
+    scratch = contextlib.ExitStack()  # a scratch folder (work_dir None) goes in the finally, also on KeyboardInterrupt
     results: dict[tuple[int, str], dict] = {}
     try:
+        if work_dir is None:
+            work_dir = scratch.enter_context(scratch_dir(name="artisg-eval-tracking"))
+        work = Path(work_dir)
+        work.mkdir(parents=True, exist_ok=True)
+        jobs = [(c, v, str(work), tuple(methods)) for v in views for c in cases]
+        fault_cases = [c for t in JOINT_TYPES for c in [c for c in cases if c.joint_type == t][:n_fault_per_type]]
+        jobs += [(c, FAULT_SET, str(work), tuple(methods)) for c in fault_cases]
         if workers == 1:
             it = map(_job, jobs)
             for index, condition, scores in progress_bar(it, total=len(jobs), label="eval tracking", enabled=progress):
@@ -359,8 +359,7 @@ def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, meth
                                                              enabled=progress):
                     results[(index, condition)] = scores
     finally:
-        if tmp is not None:
-            tmp.cleanup()
+        scratch.close()
     by_index = {c.index: c for c in cases}
     conditions = [*views] + ([FAULT_SET] if fault_cases else [])
     report = {"settings": {"n_per_type": n_per_type, "n_fault_per_type": len(fault_cases) // len(JOINT_TYPES),

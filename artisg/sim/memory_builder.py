@@ -6,10 +6,9 @@ track, estimate, refine) reads only those folders, as it would on real recording
 
 from __future__ import annotations
 
+import contextlib
 import re
-import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
+from artisg.atomic import scratch_dir
 from artisg.errors import InputError
 from artisg.memory import SceneGraph
 from artisg.memory.refine import RefineDecision, RefineParams, refine_graph
@@ -31,6 +31,7 @@ SCAN_RNG_TAG = 0x5CA7
 DEMO_RNG_TAG = 0xDE30
 DEFAULT_SCAN_FRAMES = 160
 ELEMENT_SELECTIONS = ("articulated", "all")
+SCRATCH_NAME = "artisg-memory"  # the scratch folder in the system temp folder: .artisg-memory.<pid>.<random>.tmp
 
 
 @dataclass(frozen=True)
@@ -155,11 +156,13 @@ def build_memory(scene: SimScene, *, seed: int = 0, n_frames: int = DEFAULT_SCAN
                  encoder: str | None = "minilm", noise: SensorNoise = SensorNoise.default(),
                  registration: str = "shared", view: str = "dynamic", demo_fps: float = DEFAULT_FPS,
                  open_duration_s: float | None = None, refine_params: RefineParams = RefineParams(),
-                 progress: bool = True) -> MemoryBuild:
+                 progress: bool = True, scratch_beside: str | Path | None = None) -> MemoryBuild:
     """Scan `scene`, build its graph, demonstrate each selected element once, track, estimate and refine.
 
-    Folders: ``work_dir/scan`` and ``work_dir/demos/NN_<element>`` (a temporary folder,
-    removed afterwards, when `work_dir` is None). Seeds: scan ``(SCAN_RNG_TAG, seed)`` (as
+    Folders: ``work_dir/scan`` and ``work_dir/demos/NN_<element>``. When `work_dir` is None they go to
+    a scratch folder removed afterwards (also on KeyboardInterrupt): beside `scratch_beside` (the output
+    path, so that it is on the output's disk) or in the system temp folder, named as artisg.atomic's
+    temporaries so that the next run sweeps one a killed run left. Seeds: scan ``(SCAN_RNG_TAG, seed)`` (as
     ``artisg scan``). Demonstrations use `registration`
     ("shared": the demo's SLAM frame is the scan's; "anchor" needs the tracker to register to
     the scan frame). Demo i is seeded as in record_demonstrations. Progress per stage on stderr when `progress`.
@@ -174,11 +177,7 @@ def build_memory(scene: SimScene, *, seed: int = 0, n_frames: int = DEFAULT_SCAN
 
     chosen = select_elements(scene, elements)
     text_encoder = None if encoder is None else get_encoder(encoder)
-    tmp = None
-    if work_dir is None:
-        tmp = tempfile.mkdtemp(prefix="artisg-memory-")
-        root = Path(tmp)
-    else:
+    if work_dir is not None:
         root = Path(work_dir)
         if root.exists() and not root.is_dir():
             raise InputError(f"--work-dir {root} exists and is not a folder")
@@ -191,7 +190,9 @@ def build_memory(scene: SimScene, *, seed: int = 0, n_frames: int = DEFAULT_SCAN
             sys.stderr.write(text + "\n")
 
     timings: dict[str, float] = {}
-    try:
+    with contextlib.ExitStack() as stack:  # the scratch folder goes on leaving, also on KeyboardInterrupt
+        if work_dir is None:
+            root = stack.enter_context(scratch_dir(scratch_beside, name=SCRATCH_NAME))
         t0 = time.perf_counter()
         stage(f"[1/4] scanning {scene.name} ({n_frames} frames)")
         scan_dir = scan_scene(scene, root / "scan", n_frames=n_frames, noise=noise,
@@ -224,10 +225,8 @@ def build_memory(scene: SimScene, *, seed: int = 0, n_frames: int = DEFAULT_SCAN
                                 "n_demonstrations": len(folders), "registration": registration,
                                 "demo_fps": demo_fps}
         timings["track_refine"] = time.perf_counter() - t0
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return MemoryBuild(graph, static, tuple(decisions), tuple(demos), timings, None if tmp else root)
+    kept = None if work_dir is None else root
+    return MemoryBuild(graph, static, tuple(decisions), tuple(demos), timings, kept)
 
 
 __all__ = ["DEFAULT_SCAN_FRAMES", "ELEMENT_SELECTIONS", "MemoryBuild", "build_memory", "record_demonstrations",
