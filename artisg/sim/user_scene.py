@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from artisg.errors import SceneError
+from artisg.memory.nodes import NODE_ID_PATTERN
 from artisg.sim.layout import OFFSCREEN_MAX
 from artisg.sim.records import ElementRecord, JointRecord, ObjectRecord, closed_data, subtree_bodies
 from artisg.sim.room import add_camera
@@ -26,6 +27,17 @@ _OBJECT_KEYS = {"id", "body", "label", "joints", "elements"}
 _JOINT_KEYS = {"name", "closed", "open"}
 _ELEMENT_KEYS = {"id", "label", "detail", "geoms", "visible", "joint"}
 _ARTICULATED = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+# Largest sidecar read [bytes]: thousands of objects (the example's is under 1 kB).
+MAX_SIDECAR_BYTES = 4 * 2**20
+# Deepest nesting of JSON arrays and objects: the format's own is 6 (objects[].elements[].geoms[]).
+MAX_SIDECAR_DEPTH = 16
+# Largest magnitude of a sidecar number (joint values [rad or m], anchor pose entries [m]): a room's
+# joints and walls lie far inside it, and the simulator stays far from float overflow.
+MAX_SIDECAR_NUMBER = 1e3
+# Characters of a sidecar value quoted in an error message (a hostile value can be megabytes).
+EXCERPT_CHARS = 80
+# Characters of MuJoCo's (multi-line) message about a broken MJCF kept in the one-line error.
+MJCF_ERROR_CHARS = 400
 
 
 def sidecar_path(mjcf_path: str | Path) -> Path:
@@ -46,24 +58,31 @@ class _Checker:
 
     def keys(self, where: str, item, allowed: set[str], required: set[str]) -> dict:
         if not isinstance(item, dict):
-            self.fail(where, f"expected a JSON object, got {type(item).__name__}")
+            self.fail(where, f"expected a JSON object, got {_kind(item)}")
         unknown = sorted(set(item) - allowed)
         if unknown:
-            self.fail(where, f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+            self.fail(where, f"unknown key(s) {_excerpt(', '.join(unknown))}; allowed: {', '.join(sorted(allowed))}")
         missing = sorted(required - set(item))
         if missing:
             self.fail(where, f"missing key(s) {', '.join(missing)}")
         return item
 
     def string(self, where: str, value, what: str) -> str:
-        if not isinstance(value, str) or not value:
-            self.fail(where, f"{what} must be a non-empty string, got {value!r}")
+        if not isinstance(value, str) or not value or not value.isprintable():
+            self.fail(where, f"{what} must be a non-empty string of printable characters, got {_excerpt(value)}")
         return value
 
     def number(self, where: str, value, what: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            self.fail(where, f"{what} must be a finite number, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) <= MAX_SIDECAR_NUMBER:
+            self.fail(where, f"{what} must be a number within +-{MAX_SIDECAR_NUMBER:g}, got {_excerpt(value)}")
         return float(value)
+
+    def node_id(self, where: str, value, what: str, hint: str = "") -> str:
+        """`value` if it obeys the scene graph's node-id rule (artisg.memory.nodes.NODE_ID_PATTERN)."""
+        if not isinstance(value, str) or not NODE_ID_PATTERN.fullmatch(value):
+            self.fail(where, f"{what} {_excerpt(value)} is not a node id: use 1-128 characters of letters, "
+                             f"digits and _ . : / -{hint}")
+        return value
 
     def named(self, where: str, kind: mujoco.mjtObj, name: str, what: str) -> int:
         idx = mujoco.mj_name2id(self.model, kind, name)
@@ -81,7 +100,7 @@ class _Checker:
                     self.fail(where, "its subtree has an unnamed hinge/slide joint; name it or list the joints")
         else:
             if not isinstance(item, list):
-                self.fail(where, f"'joints' must be a list, got {type(item).__name__}")
+                self.fail(where, f"'joints' must be a list, got {_kind(item)}")
             given = item
         out = []
         for k, g in enumerate(given):
@@ -89,6 +108,8 @@ class _Checker:
             self.keys(w, g, _JOINT_KEYS, {"name"})
             name = self.string(w, g["name"], "name")
             j = self.named(w, mujoco.mjtObj.mjOBJ_JOINT, name, "joint")
+            if any(r.name == name for r in out):
+                self.fail(w, f"joint {name!r} is listed twice")
             if m.jnt_bodyid[j] not in bodies:
                 self.fail(w, f"joint {name!r} is not in the object's body subtree")
             if int(m.jnt_type[j]) not in _ARTICULATED:
@@ -112,31 +133,32 @@ class _Checker:
         if item is None:
             return ()
         if not isinstance(item, list):
-            self.fail(where, f"'elements' must be a list, got {type(item).__name__}")
+            self.fail(where, f"'elements' must be a list, got {_kind(item)}")
         m, out, counts = self.model, [], {}
         joint_names = [j.name for j in joints]
         for k, e in enumerate(item):
             w = f"{where}: elements[{k}]"
             self.keys(w, e, _ELEMENT_KEYS, {"label", "geoms"})
             label = e["label"]
-            if label not in ELEMENT_LABELS:
-                self.fail(w, f"label {label!r} not allowed; labels: {', '.join(ELEMENT_LABELS)}")
+            if not isinstance(label, str) or label not in ELEMENT_LABELS:
+                self.fail(w, f"label {_excerpt(label)} not allowed; labels: {', '.join(ELEMENT_LABELS)}")
             geoms = e["geoms"]
             if not isinstance(geoms, list) or not geoms:
-                self.fail(w, "'geoms' must be a non-empty list of geom names")
+                self.fail(w, f"'geoms' must be a non-empty list of geom names, got {_excerpt(geoms)}")
             for g in geoms:
                 gid = self.named(w, mujoco.mjtObj.mjOBJ_GEOM, self.string(w, g, "geom name"), "geom")
                 if m.geom_bodyid[gid] not in bodies:
                     self.fail(w, f"geom {g!r} is not in the object's body subtree")
             visible = e.get("visible", True)
             if not isinstance(visible, bool):
-                self.fail(w, f"'visible' must be true or false, got {visible!r}")
+                self.fail(w, f"'visible' must be true or false, got {_excerpt(visible)}")
             joint = e.get("joint")
-            if joint is not None and joint not in joint_names:
-                self.fail(w, f"joint {joint!r} is not one of the object's joints ({', '.join(joint_names) or 'none'})")
+            if joint is not None and (not isinstance(joint, str) or joint not in joint_names):
+                self.fail(w, f"joint {_excerpt(joint)} is not one of the object's joints "
+                             f"({', '.join(joint_names) or 'none'}) or null")
             n = counts.get(label, 0)
             counts[label] = n + 1
-            eid = self.string(w, e["id"], "id") if "id" in e else f"{oid}/{label}_{n}"
+            eid = self.node_id(w, e["id"] if "id" in e else f"{oid}/{label}_{n}", "element id")
             detail = self.string(w, e["detail"], "detail") if "detail" in e else label
             out.append(ElementRecord(id=eid, label=label, detail=detail, geoms=tuple(geoms), visible=visible,
                                      joint=joint))
@@ -145,9 +167,14 @@ class _Checker:
     def anchor(self, value) -> np.ndarray | None:
         if value is None:
             return None
-        T = np.asarray(value, dtype=float) if isinstance(value, list) else None
-        if T is None or T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
-            self.fail("anchor_pose_world", "must be a 4x4 homogeneous matrix (list of 4 rows of 4 numbers)")
+        shape = "must be a 4x4 homogeneous matrix (list of 4 rows of 4 numbers)"
+        if not (isinstance(value, list) and len(value) == 4
+                and all(isinstance(row, list) and len(row) == 4 for row in value)):
+            self.fail("anchor_pose_world", f"{shape}, got {_excerpt(value)}")
+        T = np.array([[self.number("anchor_pose_world", v, f"entry [{i}][{k}]") for k, v in enumerate(row)]
+                      for i, row in enumerate(value)])
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            self.fail("anchor_pose_world", f"{shape}: its last row must be [0, 0, 0, 1]")
         R = T[:3, :3]
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             self.fail("anchor_pose_world", "its rotation part is not a rotation matrix")
@@ -155,11 +182,12 @@ class _Checker:
 
     def records(self, doc) -> tuple[tuple[ObjectRecord, ...], np.ndarray | None]:
         self.keys("top level", doc, _TOP_KEYS, {"objects"})
-        if doc.get("version", SIDECAR_VERSION) != SIDECAR_VERSION:
-            self.fail("version", f"unsupported version {doc['version']!r}; supported: {SIDECAR_VERSION}")
+        version = doc.get("version", SIDECAR_VERSION)
+        if type(version) is not int or version != SIDECAR_VERSION:  # not True, not 1.0
+            self.fail("version", f"unsupported version {_excerpt(version)}; supported: {SIDECAR_VERSION}")
         objs = doc["objects"]
         if not isinstance(objs, list) or not objs:
-            self.fail("objects", "must be a non-empty list")
+            self.fail("objects", f"must be a non-empty list, got {_excerpt(objs)}")
         records, seen, element_ids = [], set(), set()
         for k, o in enumerate(objs):
             where = f"objects[{k}]"
@@ -168,7 +196,8 @@ class _Checker:
             b = self.named(where, mujoco.mjtObj.mjOBJ_BODY, body, "body")
             if b == 0:
                 self.fail(where, "the world body cannot be an object")
-            oid = self.string(where, o["id"], "id") if "id" in o else body
+            oid = (self.node_id(where, o["id"], "id") if "id" in o
+                   else self.node_id(where, body, "body", hint=", or give the object an 'id'"))
             where = f"object {oid!r}"
             if oid in seen:
                 self.fail(where, "duplicate object id")
@@ -183,6 +212,9 @@ class _Checker:
                 element_ids.add(e.id)
             records.append(ObjectRecord(id=oid, label=label, kind="user", body=body, joints=joints,
                                         elements=elements))
+        shared = sorted(seen & element_ids)
+        if shared:  # objects and elements are nodes of one scene graph
+            self.fail("objects", f"id(s) {_excerpt(', '.join(shared))} name both an object and an element")
         return tuple(records), self.anchor(doc.get("anchor_pose_world"))
 
 
@@ -207,27 +239,114 @@ def _add_overview(spec: mujoco.MjSpec, model: mujoco.MjModel, records: tuple[Obj
     add_camera(spec, "overview", c + 2.2 * r * f + np.array([0, 0, 0.8 * r]), c, 50.0)
 
 
+def read_sidecar(path: str | Path, model: mujoco.MjModel) -> tuple[tuple[ObjectRecord, ...], np.ndarray | None]:
+    """The object records and anchor pose (4x4, or None) of the sidecar at `path`, checked against `model`.
+
+    Raises:
+        SceneError: the file is unreadable, over MAX_SIDECAR_BYTES, not UTF-8 JSON, nested deeper
+            than MAX_SIDECAR_DEPTH, has a duplicate key, or breaks the format (docs/user_scenes.md).
+            The message is one line naming the file and the item, quoting values cut to EXCERPT_CHARS.
+    """
+    side = Path(path)
+    try:
+        with side.open("rb") as fh:
+            raw = fh.read(MAX_SIDECAR_BYTES + 1)
+    except OSError as exc:
+        raise SceneError(f"{side}: cannot read sidecar: {exc.strerror or type(exc).__name__}") from exc
+    if len(raw) > MAX_SIDECAR_BYTES:
+        raise SceneError(f"{side}: sidecar larger than {MAX_SIDECAR_BYTES // 2**20} MiB")
+    try:
+        doc = json.loads(raw.decode("utf-8"), object_pairs_hook=_unique_keys(side))
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{side}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    except RecursionError:
+        raise SceneError(f"{side}: JSON nested deeper than {MAX_SIDECAR_DEPTH} (the format nests 6 deep)") from None
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{side}: not valid JSON: {exc}") from None
+    except ValueError:  # Python refuses to convert an integer of thousands of digits
+        raise SceneError(f"{side}: a number with thousands of digits; sidecar numbers lie within "
+                         f"+-{MAX_SIDECAR_NUMBER:g}") from None
+    if _depth(doc) > MAX_SIDECAR_DEPTH:
+        raise SceneError(f"{side}: JSON nested deeper than {MAX_SIDECAR_DEPTH} (the format nests 6 deep)")
+    return _Checker(side, model).records(doc)
+
+
+def _unique_keys(side: Path):
+    """json object_pairs_hook building a dict, SceneError on a repeated key (JSON would keep the last silently)."""
+    def hook(pairs):
+        doc = {}
+        for key, value in pairs:
+            if key in doc:
+                raise SceneError(f"{side}: key {_excerpt(key)} given twice in one JSON object")
+            doc[key] = value
+        return doc
+    return hook
+
+
+def _depth(doc) -> int:
+    """Nesting depth of JSON arrays and objects in `doc` (a scalar is 0), without recursion."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        item, d = stack.pop()
+        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        if children is None:
+            continue
+        deepest = max(deepest, d)
+        if d <= MAX_SIDECAR_DEPTH:
+            stack.extend((c, d + 1) for c in children)
+    return deepest
+
+
+def _excerpt(value) -> str:
+    """repr of `value` cut to at most EXCERPT_CHARS characters (ending in "..." when cut): safe to quote in one line."""
+    if isinstance(value, dict):
+        return f"a JSON object ({len(value)} keys)"
+    if isinstance(value, list):
+        return f"a JSON array ({len(value)} items)"
+    text = repr(value[:EXCERPT_CHARS + 1]) if isinstance(value, str) else repr(value)
+    return text if len(text) <= EXCERPT_CHARS else text[:EXCERPT_CHARS - 3] + "..."
+
+
+def _one_line(text: str) -> str:
+    """`text` with its line breaks and runs of blanks as one space, cut to MJCF_ERROR_CHARS."""
+    flat = " ".join(text.split())
+    return flat if len(flat) <= MJCF_ERROR_CHARS else flat[:MJCF_ERROR_CHARS - 3] + "..."
+
+
+def _kind(value) -> str:
+    """The JSON name of a value's type, for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true/false"
+    return {dict: "a JSON object", list: "a JSON array", str: "a string"}.get(type(value), "a number")
+
+
 def load_user_scene(path: str | Path) -> SimScene:
     """Load an MJCF file and its sidecar ("<stem>.artisg.json" next to it) as a SimScene (seed 0)."""
     mjcf = Path(path)
-    if not mjcf.is_file():
+    if not _is_file(mjcf):
         raise SceneError(f"{mjcf}: MJCF file not found")
     side = sidecar_path(mjcf)
-    if not side.is_file():
+    if not _is_file(side):
         raise SceneError(f"{side}: sidecar not found; a user scene {mjcf.name} needs {side.name} next to it "
                          "(see docs/user_scenes.md)")
     try:
         spec = mujoco.MjSpec.from_file(str(mjcf))
         model = spec.compile()
     except ValueError as exc:
-        raise SceneError(f"{mjcf}: MJCF does not load: {exc}") from exc
-    try:
-        doc = json.loads(side.read_text())
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{side}: not valid JSON: {exc}") from exc
-    records, anchor = _Checker(side, model).records(doc)
+        raise SceneError(f"{mjcf}: MJCF does not load: {_one_line(str(exc))}") from exc
+    records, anchor = read_sidecar(side, model)
     spec.visual.global_.offwidth = max(int(spec.visual.global_.offwidth), OFFSCREEN_MAX[0])
     spec.visual.global_.offheight = max(int(spec.visual.global_.offheight), OFFSCREEN_MAX[1])
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "overview") < 0:
         _add_overview(spec, model, records)
     return SimScene(name=str(mjcf), seed=0, spec=spec, records=records, anchor_pose_world=anchor)
+
+
+def _is_file(p: Path) -> bool:
+    """Path.is_file, False also where the name is too long for the OS."""
+    try:
+        return p.is_file()
+    except OSError:
+        return False
