@@ -397,7 +397,7 @@ def test_track_command_writes_a_track_that_estimate_reads(rendered, tmp_path, ca
     import argparse
 
     from artisg.cli import track_cmd
-    from artisg.cli.estimate_cmd import estimate_track_file
+    from artisg.articulation import estimate_track_file
 
     demo, _ = rendered
     parser = argparse.ArgumentParser(prog="artisg")

@@ -6,12 +6,13 @@ from artisg.articulation.estimator import (
     estimate_articulation,
     estimate_from_trajectory,
 )
-from artisg.articulation.track_file import load_track
+from artisg.articulation.track_file import estimate_track_file, load_track
 
 __all__ = [
     "ArticulationEstimate",
     "EstimatorOptions",
     "estimate_articulation",
     "estimate_from_trajectory",
+    "estimate_track_file",
     "load_track",
 ]

@@ -13,14 +13,6 @@ def add_parser(verbs) -> None:
     e.set_defaults(run=_estimate)
 
 
-def estimate_track_file(path):
-    """Load a track file and estimate its joint. Returns ArticulationEstimate."""
-    from artisg.articulation import estimate_articulation, load_track
-
-    positions, quaternions = load_track(path)
-    return estimate_articulation(positions, quaternions)
-
-
 def estimate_document(estimate) -> dict:
     """The JSON view of an ArticulationEstimate (stable keys, documented in docs/articulation.md)."""
     return {
@@ -61,6 +53,7 @@ def _vec(v) -> str:
 
 
 def _estimate(args) -> int:
+    from artisg.articulation import estimate_track_file
     from artisg.cli.main import print_json
 
     estimate = estimate_track_file(args.track)
