@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numbers
+import reprlib
 from dataclasses import dataclass
 from typing import Literal
 
@@ -16,10 +18,38 @@ JOINT_TYPES: tuple[str, ...] = ("prismatic", "revolute")
 MIN_DIRECTION_NORM = 1e-9
 # Tolerance on |q| - 1 for stored unit quaternions.
 QUAT_NORM_TOL = 1e-3
+# Array dtype kinds that hold real numbers: signed and unsigned integers, floats (not bool, complex, dates, text).
+REAL_KINDS = "iuf"
+
+
+def real_array(name: str, value, dtype) -> np.ndarray:
+    """`value` as an array of `dtype`; GraphError unless it holds real numbers (integers or floats).
+
+    Bool, complex, date, text and object arrays are refused rather than converted (a string "1.5" or
+    a complex value is not a coordinate); values too large for `dtype` become inf, for callers to refuse.
+    """
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError) as exc:  # ragged nesting
+        raise GraphError(f"{name} must be an array of real numbers ({' '.join(str(exc).split())})") from None
+    if a.dtype.kind not in REAL_KINDS:
+        raise GraphError(f"{name} must hold real numbers, got dtype {a.dtype} (allowed: integer or floating point)")
+    with np.errstate(over="ignore"):
+        return a.astype(dtype, copy=False)
+
+
+def real_number(name: str, value) -> float:
+    """`value` as a float; GraphError unless it is a real number (not bool, not a string)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise GraphError(f"{name} must be a real number, got {reprlib.repr(value)}")
+    try:
+        return float(value)
+    except OverflowError:
+        return float("inf") if value > 0 else float("-inf")
 
 
 def _finite_vector(name: str, value, length: int) -> np.ndarray:
-    v = np.asarray(value, dtype=float)
+    v = real_array(name, value, float)
     if v.shape != (length,):
         raise GraphError(f"{name} must have shape ({length},), got {v.shape}")
     if not np.all(np.isfinite(v)):
@@ -49,15 +79,19 @@ class Articulation:
     residual: float = 0.0
 
     def __post_init__(self):
-        if self.type not in JOINT_TYPES:
-            raise GraphError(f"articulation type {self.type!r} is not one of {', '.join(JOINT_TYPES)}")
+        if not isinstance(self.type, str) or self.type not in JOINT_TYPES:
+            raise GraphError(f"articulation type {reprlib.repr(self.type)} is not one of {', '.join(JOINT_TYPES)}")
         p = _finite_vector("axis point", self.axis_point, 3)
         d = _finite_vector("axis direction", self.axis_direction, 3)
-        n = float(np.linalg.norm(d))
+        with np.errstate(over="ignore"):
+            n = float(np.linalg.norm(d))
+        if not np.isfinite(n):  # the norm of [1e300, 1e300, 0] overflows: normalise the scaled vector
+            d = d / np.max(np.abs(d))
+            n = float(np.linalg.norm(d))
         if n < MIN_DIRECTION_NORM:
             raise GraphError(f"axis direction has zero length ({d.tolist()})")
         for name in ("range", "residual"):
-            v = float(getattr(self, name))
+            v = real_number(f"articulation {name}", getattr(self, name))
             if not np.isfinite(v) or v < 0:
                 raise GraphError(f"articulation {name} must be finite and >= 0, got {v}")
             object.__setattr__(self, name, v)
@@ -82,9 +116,9 @@ class Trajectory:
     quality: np.ndarray
 
     def __post_init__(self):
-        t = np.asarray(self.t, dtype=float)
-        poses = np.asarray(self.poses, dtype=float)
-        quality = np.asarray(self.quality, dtype=float)
+        t = real_array("trajectory timestamps", self.t, float)
+        poses = real_array("trajectory poses", self.poses, float)
+        quality = real_array("trajectory quality", self.quality, float)
         if t.ndim != 1 or len(t) < 2:
             raise GraphError(f"trajectory needs at least 2 timestamps in a 1-D array, got shape {t.shape}")
         n = len(t)
@@ -97,7 +131,8 @@ class Trajectory:
                 raise GraphError(f"trajectory {name} contain NaN or inf")
         if np.any(np.diff(t) <= 0):
             raise GraphError("trajectory timestamps must be strictly increasing")
-        qn = np.linalg.norm(poses[:, 3:], axis=1)
+        with np.errstate(over="ignore"):  # a huge component gives an infinite norm, refused below
+            qn = np.linalg.norm(poses[:, 3:], axis=1)
         if np.any(np.abs(qn - 1.0) > QUAT_NORM_TOL):
             worst = int(np.argmax(np.abs(qn - 1.0)))
             raise GraphError(f"trajectory quaternion {worst} is not unit (norm {qn[worst]:.6f})")

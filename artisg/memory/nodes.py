@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import numbers
 import re
+import reprlib
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
 from artisg.errors import GraphError
-from artisg.memory.articulation import Articulation, Trajectory
+from artisg.memory.articulation import Articulation, Trajectory, real_array
 
 # Node ids are used in file keys and on the command line: keep them plain.
 NODE_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:/-]{1,128}$")
@@ -18,15 +20,15 @@ ELEMENT_SOURCES: tuple[str, ...] = ("seen", "interaction")
 
 
 def check_node_id(node_id: str) -> str:
-    if not isinstance(node_id, str) or not NODE_ID_PATTERN.match(node_id):
+    if not isinstance(node_id, str) or not NODE_ID_PATTERN.fullmatch(node_id):  # match's $ allows a final newline
         raise GraphError(
-            f"node id {node_id!r} is not allowed: use 1-128 characters of letters, digits and _ . : / -"
+            f"node id {reprlib.repr(node_id)} is not allowed: use 1-128 characters of letters, digits and _ . : / -"
         )
     return node_id
 
 
 def _points(name: str, value) -> np.ndarray:
-    p = np.asarray(value, dtype=np.float32)
+    p = real_array(f"{name} point cloud", value, np.float32)
     if p.ndim != 2 or p.shape[1] != 3:
         raise GraphError(f"{name} point cloud must have shape (N, 3), got {p.shape}")
     if not np.all(np.isfinite(p)):
@@ -35,7 +37,7 @@ def _points(name: str, value) -> np.ndarray:
 
 
 def _feature(name: str, value) -> np.ndarray:
-    f = np.asarray(value, dtype=np.float32)
+    f = real_array(f"{name} feature", value, np.float32)
     if f.ndim != 1:
         raise GraphError(f"{name} feature must be a 1-D vector, got shape {f.shape}")
     if not np.all(np.isfinite(f)):
@@ -105,16 +107,17 @@ class ElementNode:
         check_node_id(self.parent_id)
         if not isinstance(self.label, str) or not self.label.strip():
             raise GraphError(f"element {self.id}: label must be a non-empty string")
-        if self.source not in ELEMENT_SOURCES:
+        if not isinstance(self.source, str) or self.source not in ELEMENT_SOURCES:
             raise GraphError(
-                f"element {self.id}: source {self.source!r} is not one of {', '.join(ELEMENT_SOURCES)}"
+                f"element {self.id}: source {reprlib.repr(self.source)} is not one of {', '.join(ELEMENT_SOURCES)}"
             )
         if self.articulation is not None and not isinstance(self.articulation, Articulation):
             raise GraphError(f"element {self.id}: articulation must be an Articulation")
         if self.trajectory is not None and not isinstance(self.trajectory, Trajectory):
             raise GraphError(f"element {self.id}: trajectory must be a Trajectory")
-        if int(self.n_demonstrations) < 0:
-            raise GraphError(f"element {self.id}: n_demonstrations must be >= 0")
+        n = self.n_demonstrations
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or n < 0:
+            raise GraphError(f"element {self.id}: n_demonstrations must be an integer >= 0, got {reprlib.repr(n)}")
         self.n_demonstrations = int(self.n_demonstrations)
         self.feature = _feature(f"element {self.id}", self.feature)
         self.points = _points(f"element {self.id}", self.points)
