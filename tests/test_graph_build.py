@@ -17,7 +17,7 @@ from artisg.graph.frame_selection import select_views, FrameView
 from artisg.graph.fusion import VoxelFuser
 from artisg.graph.segmenter import GeometricSegmenter, LabelReadingSegmenter
 from artisg.memory import load_graph
-from artisg.scan import load_scan
+from artisg.scan import ScanWriter, load_scan
 from artisg.scan.folder import ScanError
 from artisg.sim.scanner import scan_scene
 from artisg.sim.scene import build_object_scene, build_scene
@@ -220,6 +220,35 @@ def test_label_segmenter_on_a_scan_without_instances_is_a_scan_error(tmp_path_fa
                  n_frames=2, with_instances=False)
     with pytest.raises(ScanError, match="geometric"):
         build_graph(scan, segmenter=LabelReadingSegmenter(), progress=False)
+
+
+def _blank_scan(root, with_instances):
+    """A valid 3-frame 64x48 scan whose depth images are all zero (no reading anywhere)."""
+    with ScanWriter(root, PinholeIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5), with_instances=with_instances) as w:
+        w.instance_labels = {1: "cabinet"}
+        for i in range(3):
+            w.add(np.zeros((48, 64, 3), np.uint8), np.zeros((48, 64)), np.eye(4), 0.1 * i,
+                  instances=np.ones((48, 64), np.int32) if with_instances else None)
+    return root
+
+
+@pytest.mark.parametrize("segmenter", [LabelReadingSegmenter(), GeometricSegmenter()], ids=["labels", "geometric"])
+def test_a_scan_without_objects_is_a_failed_build(tmp_path, segmenter):
+    """It built a graph of 0 objects, which `artisg build` saved over the old memory with exit code 0."""
+    scan = load_scan(_blank_scan(tmp_path / "blank", with_instances=segmenter.reads_instances))
+    with pytest.raises(ScanError, match=r"blank: no object found: 0 depth readings .* in 3 frames"):
+        build_graph(scan, segmenter=segmenter, progress=False)
+
+
+def test_cli_build_of_a_scan_without_objects_fails_and_keeps_the_old_memory(tmp_path, capsys):
+    from artisg.cli.main import main
+
+    scan = _blank_scan(tmp_path / "blank", with_instances=True)
+    out = tmp_path / "g.npz"
+    out.write_bytes(b"the old memory")
+    rc = main(["--no-record", "build", str(scan), "--out", str(out), "--encoder", "none", "--json"])
+    assert rc != 0 and out.read_bytes() == b"the old memory"
+    assert "no object found" in capsys.readouterr().err
 
 
 def test_cli_build_writes_a_loadable_graph(tabletop, tmp_path, capsys):

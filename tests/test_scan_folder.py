@@ -2,6 +2,8 @@
 
 import json
 import shutil
+import struct
+import zlib
 
 import cv2
 import numpy as np
@@ -136,3 +138,158 @@ def test_scan_folder_gets_ordinary_permissions(tmp_path):
         os.umask(mask)
     assert root.stat().st_mode & 0o777 == 0o755
     assert (root / "scan.json").stat().st_mode & 0o777 == 0o644
+
+
+# ------------------------------------------------------------------------------ hostile folders: only ScanError
+
+def _png_with_bad_idat(good: bytes) -> bytes:
+    """`good` with one byte of its compressed image data changed and that chunk's CRC recomputed: the file
+    passes every structural check and fails only when decoded."""
+    pos = good.index(b"IDAT") - 4
+    length = struct.unpack(">I", good[pos:pos + 4])[0]
+    data = bytearray(good[pos + 8:pos + 8 + length])
+    data[2] ^= 0xFF  # the first deflate block header byte after the zlib header
+    crc = struct.pack(">I", zlib.crc32(b"IDAT" + bytes(data)))
+    return good[:pos + 8] + bytes(data) + crc + good[pos + 12 + length:]
+
+
+def test_frame_path_that_is_a_folder_is_a_scan_error(tmp_path):
+    """It was IsADirectoryError from the header read."""
+    root = _write(tmp_path / "s")
+    meta = _meta(root)
+    meta["frames"][1]["color"] = "color"
+    _save_meta(root, meta)
+    with pytest.raises(ScanError, match=r"s/color: is not a regular file"):
+        load_scan(root)
+
+
+def _deep(n):
+    return "[" * n + "]" * n
+
+
+WRONG_TYPES = {  # scan.json change -> what the error says; each crashed or was silently accepted before
+    "instances as a list": (lambda m: m.update(instances=[]), "instances must be an object or null"),
+    "label not a string": (lambda m: m.update(instances={"1": {"label": 5}}), "instances entry '1'"),
+    "instance id not decimal": (lambda m: m.update(instances={"+1": {"label": "x"}}), "instances entry"),
+    "width as a string": (lambda m: m["intrinsics"].update(width="64"), "intrinsics.width must be an integer"),
+    "fx as a bool": (lambda m: m["intrinsics"].update(fx=True), "intrinsics.fx must be a finite number"),
+    "intrinsics null": (lambda m: m.update(intrinsics=None), "intrinsics must be an object"),
+    "t as a string": (lambda m: m["frames"][0].update(t="0.0"), "frame 0: t must be a finite number"),
+    "t null": (lambda m: m["frames"][1].update(t=None), "frame 1: t must be a finite number"),
+    "pose with a bool": (lambda m: m["frames"][0]["T_world_cam"].__setitem__(0, True), "16 numbers"),
+    "pose with a string": (lambda m: m["frames"][0]["T_world_cam"].__setitem__(0, "1"), "16 numbers"),
+    "pose 4x4 nested": (lambda m: m["frames"][0].update(T_world_cam=[[1, 0, 0, 0]] * 4), "16 numbers"),
+    "huge pose number": (lambda m: m["frames"][0]["T_world_cam"].__setitem__(3, 10**400), "16 numbers"),
+    "frame not an object": (lambda m: m["frames"].__setitem__(0, [1]), "frame 0 must be an object"),
+    "path a number": (lambda m: m["frames"][0].update(depth=7), "frame 0: depth must be a non-empty path"),
+    "empty instances path": (lambda m: m["frames"][0].update(instances=""), "frame 0: instances must be"),
+    "version true": (lambda m: m.update(version=True), "version True is not supported"),
+    "version 1.0": (lambda m: m.update(version=1.0), "version 1.0 is not supported"),
+    "source a list": (lambda m: m.update(source=[1]), "source must be an object or null"),
+    "camera_convention a number": (lambda m: m.update(camera_convention=3), "camera_convention must be a string"),
+    "anchor dictionary a number": (lambda m: m.update(anchor={"dictionary": 5, "id": 40, "side_m": 0.16}),
+                                   "anchor: dictionary must be"),
+    "anchor side huge": (lambda m: m.update(anchor={"dictionary": "DICT_4X4_50", "id": 40, "side_m": 10**400}),
+                         "anchor: side_m must be a number"),
+    "lone surrogate": (lambda m: m["source"].update(note="\ud800"), "not valid Unicode"),
+}
+
+RAW_JSON = {  # scan.json text edits json.dumps cannot make
+    "deep nesting": (lambda text: text.replace('"note": "test"', f'"note": {_deep(100_000)}'), "nested more than"),
+    "nesting under the recursion limit": (lambda text: text.replace('"note": "test"', f'"note": {_deep(900)}'),
+                                          "nested more than"),
+    "5000-digit integer": (lambda text: text.replace('"version": 1', '"version": ' + "9" * 5000), "not valid JSON"),
+    "NaN width": (lambda text: text.replace('"width": 64', '"width": NaN'), "intrinsics.width"),
+    "Infinity t": (lambda text: text.replace('"t": 0.0', '"t": -Infinity'), "frame 0: t must be"),
+    "not UTF-8": (lambda text: text.replace('"test"', '"\xff"'), "not valid JSON"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(WRONG_TYPES))
+def test_wrong_json_types_anywhere_in_the_manifest_are_scan_errors(tmp_path, case):
+    change, match = WRONG_TYPES[case]
+    root = _write(tmp_path / "s")
+    meta = _meta(root)
+    change(meta)
+    _save_meta(root, meta)
+    with pytest.raises(ScanError, match=match):
+        load_scan(root)
+
+
+@pytest.mark.parametrize("case", sorted(RAW_JSON))
+def test_hostile_json_text_is_a_scan_error(tmp_path, case):
+    change, match = RAW_JSON[case]
+    root = _write(tmp_path / "s")
+    text = change((root / "scan.json").read_text())
+    (root / "scan.json").write_bytes(text.encode("utf-8", "surrogateescape").replace(b"\xc3\xbf", b"\xff"))
+    with pytest.raises(ScanError, match=match):
+        load_scan(root)
+
+
+def test_frame_paths_outside_the_folder_are_refused(tmp_path):
+    """Absolute paths, '..', and symlinks out of the folder (to a file or a folder) are refused even when they
+    name a valid frame: the reader reads nothing outside the scan folder."""
+    root = _write(tmp_path / "s")
+    outside = tmp_path / "elsewhere"
+    shutil.copytree(root / "depth", outside)
+    (root / "depth" / "link.png").symlink_to(outside / "000000.png")
+    (root / "ext").symlink_to(outside)
+    (root / "depth" / "loop.png").symlink_to(root / "depth" / "loop.png")
+    meta = _meta(root)
+    for path, match in ((str(outside / "000000.png"), "must be a relative path inside the folder"),
+                        ("../elsewhere/000000.png", "must be a relative path inside the folder"),
+                        ("depth/../../elsewhere/000000.png", "must be a relative path inside the folder"),
+                        ("depth/link.png", "outside the folder"),
+                        ("ext/000000.png", "outside the folder"),
+                        ("depth/loop.png", "cannot be read")):
+        doc = json.loads(json.dumps(meta))
+        doc["frames"][1]["depth"] = path
+        _save_meta(root, doc)
+        with pytest.raises(ScanError, match=match):
+            load_scan(root)
+    (root / "scan.json").rename(tmp_path / "scan.json")
+    (root / "scan.json").symlink_to(tmp_path / "scan.json")
+    with pytest.raises(ScanError, match="scan.json: resolves to .* outside the folder"):
+        load_scan(root)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "byte flipped", "no IEND", "after IEND", "empty"])
+def test_corrupt_png_is_found_when_the_folder_is_loaded(tmp_path, damage):
+    """Found before, by cv2 with libpng text on stderr, only when the build reached the frame."""
+    root = _write(tmp_path / "s")
+    path = root / "color" / "000001.png"
+    good = path.read_bytes()
+    bad = {"truncated": good[:len(good) // 2], "byte flipped": good[:200] + bytes([good[200] ^ 1]) + good[201:],
+           "no IEND": good[:-12], "after IEND": good + b"\0", "empty": b""}[damage]
+    path.write_bytes(bad)
+    with pytest.raises(ScanError, match=r"color/000001\.png: (truncated|corrupt|not a PNG)"):
+        load_scan(root)
+
+
+def test_decode_failure_is_a_scan_error_naming_the_file_and_silent(tmp_path, capfd):
+    """A frame that passes the structural checks but cannot be decoded (or was damaged since loading) raises
+    ScanError naming it, and nothing is printed: cv2.imdecode printed libpng's complaint on stderr."""
+    root = _write(tmp_path / "s")
+    scan = load_scan(root)
+    for kind in ("color", "depth", "instances"):
+        path = root / kind / "000002.png"
+        path.write_bytes(_png_with_bad_idat(path.read_bytes()))
+    assert len(load_scan(root)) == 3  # the structure is sound: only decoding can tell
+    frame = scan.frames[2]
+    for read, name in ((frame.color, "color"), (frame.depth_m, "depth"), (frame.instances, "instances")):
+        with pytest.raises(ScanError, match=rf"{name}/000002\.png: cannot decode"):
+            read()
+    assert capfd.readouterr().err == ""
+
+
+def test_frame_grown_past_the_size_limit_since_loading_is_refused_before_decoding(tmp_path, capfd):
+    """Pillow warned on stderr (decompression bomb) for a header claiming 10000x10000 pixels."""
+    root = _write(tmp_path / "s")
+    frame = load_scan(root).frames[0]
+    png = bytearray(frame.depth_path.read_bytes())
+    png[16:24] = struct.pack(">II", 10_000, 10_000)
+    png[29:33] = struct.pack(">I", zlib.crc32(png[12:29]))
+    frame.depth_path.write_bytes(bytes(png))
+    with pytest.raises(ScanError, match=r"depth/000000\.png: image is larger than 8192 px"):
+        frame.depth_m()
+    assert capfd.readouterr().err == ""

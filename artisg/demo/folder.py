@@ -20,15 +20,17 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import dataclass, field
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from artisg.atomic import StagedWriter, staging_dir
 from artisg.errors import ArtisgError
-from artisg.registration.anchor_marker import ANCHOR_CORNER_ORDER, AnchorMarker, AnchorMarkerError
-from artisg.scan.folder import SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, load_scan
+from artisg.registration.anchor_marker import ANCHOR_CORNER_ORDER, AnchorMarker
+from artisg.scan.folder import (SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, anchor_from_json,
+                                brief, load_scan, optional_object, read_json, real_number, real_numbers)
 from robots.camera import PinholeIntrinsics
 from robots.tracking_sphere import MarkerLayout, MarkerLayoutError, load_layout, save_layout
 
@@ -41,6 +43,8 @@ MAX_FPS = 1000.0  # [Hz]
 # scan.json timestamps vs stream index / fps [s]: both are written from the same float.
 TIME_TOL_S = 1e-6
 RIGID_TOL = 1e-6
+# Stream positions beyond this (a year at 30 Hz) are no camera's; keeps index / fps a float.
+MAX_STREAM_INDEX = 10**9
 
 
 class DemoError(ArtisgError):
@@ -109,52 +113,57 @@ class Demonstration:
         return len(self.scan.frames)
 
 
-def _rigid(value, path, what: str) -> np.ndarray:
+class DemoFrame(ScanFrame):
+    """A demonstration's frame: a ScanFrame whose decode errors are DemoErrors."""
+
+    def color(self) -> np.ndarray:
+        """RGB image, (H, W, 3) uint8."""
+        with _as_demo_error():
+            return super().color()
+
+    def depth_m(self) -> np.ndarray:
+        """Depth [m], (H, W) float32; NaN where the sensor gave no reading."""
+        with _as_demo_error():
+            return super().depth_m()
+
+    def instances(self) -> np.ndarray:
+        """Per-pixel instance ids, (H, W) int32 (demonstrations have none: raises DemoError)."""
+        with _as_demo_error():
+            return super().instances()
+
+
+@contextmanager
+def _as_demo_error():
     try:
-        T = np.array(value, dtype=float).reshape(4, 4)
-    except (TypeError, ValueError):
-        raise DemoError(path, f"{what} must be 16 numbers (a row-major 4x4 matrix)") from None
+        yield
+    except ScanError as exc:
+        raise DemoError(exc.path, str(exc).removeprefix(exc.path + ": ")) from None
+
+
+def _rigid(value, path, what: str) -> np.ndarray:
+    flat = real_numbers(value, 16)
+    if flat is None:
+        raise DemoError(path, f"{what} must be a list of 16 numbers (a row-major 4x4 matrix), got {brief(value)}")
+    T = flat.reshape(4, 4)
     R = T[:3, :3]
-    if not (np.all(np.isfinite(T)) and np.allclose(R @ R.T, np.eye(3), atol=RIGID_TOL)
+    if not (np.all(np.isfinite(T)) and np.abs(R).max() <= 1 + RIGID_TOL
+            and np.allclose(R @ R.T, np.eye(3), atol=RIGID_TOL)
             and np.linalg.det(R) > 0 and np.allclose(T[3], [0, 0, 0, 1])):
         raise DemoError(path, f"{what} is not a rigid transform")
     return T
 
 
-def load_demo(root: str | os.PathLike) -> Demonstration:
-    """Read and validate a demonstration folder (images are checked by header, decoded on demand)."""
-    root = Path(root)
-    meta_path = root / DEMO_JSON
-    if not root.is_dir():
-        raise DemoError(root, "demonstration folder not found")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except FileNotFoundError:
-        raise DemoError(meta_path, "missing: not a demonstration folder") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DemoError(meta_path, f"cannot read JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != DEMO_FORMAT_NAME:
-        raise DemoError(meta_path, f"not a demonstration (expected format {DEMO_FORMAT_NAME!r})")
-    if meta.get("version") != DEMO_FORMAT_VERSION:
-        raise DemoError(meta_path, f"version {meta.get('version')!r} is not supported (expected {DEMO_FORMAT_VERSION})")
-    try:
-        scan = load_scan(root)
-    except ScanError as exc:
-        raise DemoError(exc.path, str(exc).removeprefix(exc.path + ": ")) from None
-    fps = meta.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= MAX_FPS:
-        raise DemoError(meta_path, f"fps must be a number in (0, {MAX_FPS:g}] [Hz], got {fps!r}")
-    registration = meta.get("registration")
-    if registration not in REGISTRATIONS:
-        raise DemoError(meta_path, f"registration must be one of {', '.join(REGISTRATIONS)}, got {registration!r}")
-    entries = meta.get("frames")
+def _stream(entries, scan: Scan, fps: float, meta_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(stream index, grasped) per frame from demo.json's frames, checked against scan.json's times."""
     if not isinstance(entries, list) or len(entries) != len(scan.frames):
-        raise DemoError(meta_path, f"frames must be a list with one entry per scan.json frame ({len(scan.frames)})")
+        raise DemoError(meta_path, f"frames must be a list with one entry per scan.json frame ({len(scan.frames)}), "
+                                   f"got {brief(entries)}")
     index, grasped = [], []
     for i, (entry, frame) in enumerate(zip(entries, scan.frames)):
         k, g = (entry.get("index"), entry.get("grasped")) if isinstance(entry, dict) else (None, None)
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or not isinstance(g, bool):
-            raise DemoError(meta_path, f"frame {i} needs an integer index >= 0 and a boolean grasped")
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= MAX_STREAM_INDEX or not isinstance(g, bool):
+            raise DemoError(meta_path, f"frame {i} needs an integer index in [0, {MAX_STREAM_INDEX}] and a boolean "
+                                       f"grasped, got {brief(entry)}")
         if index and k <= index[-1]:
             raise DemoError(meta_path, f"frame {i}: stream indices must increase, got {k} after {index[-1]}")
         if abs(frame.t - k / fps) > TIME_TOL_S:
@@ -163,29 +172,71 @@ def load_demo(root: str | os.PathLike) -> Demonstration:
         grasped.append(g)
     if not any(grasped):
         raise DemoError(meta_path, "no frame is grasped: a demonstration needs at least one contact frame")
-    anchor = meta.get("anchor")
-    marker = None
-    if anchor is None and registration == "anchor":
-        raise DemoError(meta_path, "registration 'anchor' needs an anchor marker {dictionary, id, side_m}")
-    if anchor is not None:
-        if not isinstance(anchor, dict):
-            raise DemoError(meta_path, "anchor must be an object {dictionary, id, side_m} or null")
-        try:
-            marker = AnchorMarker(anchor.get("dictionary"), anchor.get("id"), anchor.get("side_m"))
-        except AnchorMarkerError as exc:
-            raise DemoError(meta_path, str(exc)) from None
+    return np.array(index, dtype=int), np.array(grasped, dtype=bool)
+
+
+def _gripper(meta: dict, meta_path: Path) -> np.ndarray:
+    """T_sphere_tip from demo.json's gripper object."""
     gripper = meta.get("gripper")
     if not isinstance(gripper, dict) or "T_sphere_tip" not in gripper:
-        raise DemoError(meta_path, "gripper must be an object with T_sphere_tip")
-    T_sphere_tip = _rigid(gripper["T_sphere_tip"], meta_path, "gripper.T_sphere_tip")
+        raise DemoError(meta_path, f"gripper must be an object with T_sphere_tip, got {brief(gripper)}")
+    layout_name = gripper.get("sphere_layout", LAYOUT_JSON)
+    if layout_name != LAYOUT_JSON:
+        raise DemoError(meta_path, f"gripper.sphere_layout must be {LAYOUT_JSON!r}, got {brief(layout_name)}")
+    return _rigid(gripper["T_sphere_tip"], meta_path, "gripper.T_sphere_tip")
+
+
+def _layout(root: Path, root_real: str) -> MarkerLayout:
+    """The sphere layout file, checked as a JSON file inside the folder before robots.tracking_sphere reads it."""
+    path = root / LAYOUT_JSON
+    read_json(path, root_real, DemoError, "file not found")
     try:
-        layout = load_layout(root / LAYOUT_JSON)
+        return load_layout(path)
     except MarkerLayoutError as exc:
         raise DemoError(exc.path, exc.problem) from None
+    except OverflowError:  # load_layout converts corners with numpy, which overflows on an integer past 1e308
+        raise DemoError(path, "corners/normal hold a number too large for a float") from None
+
+
+def load_demo(root: str | os.PathLike) -> Demonstration:
+    """Read and validate a demonstration folder: its scan folder (`load_scan`: files inside the folder,
+    PNG structure, decoded on demand), every demo.json field's type and range, the sphere layout.
+
+    Raises:
+        DemoError: naming the offending file and the problem, also from decoding a frame later.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise DemoError(root, "demonstration folder not found")
+    root_real = os.path.realpath(root)
+    meta_path = root / DEMO_JSON
+    meta = read_json(meta_path, root_real, DemoError, "missing: not a demonstration folder")
+    if not isinstance(meta, dict) or meta.get("format") != DEMO_FORMAT_NAME:
+        got = brief(meta.get("format")) if isinstance(meta, dict) else brief(meta)
+        raise DemoError(meta_path, f"not a demonstration (expected format {DEMO_FORMAT_NAME!r}, got {got})")
+    version = meta.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version != DEMO_FORMAT_VERSION:
+        raise DemoError(meta_path, f"version {brief(version)} is not supported (expected {DEMO_FORMAT_VERSION})")
+    with _as_demo_error():
+        scan = load_scan(root)
+    scan = replace(scan, frames=tuple(DemoFrame(**{f.name: getattr(frame, f.name) for f in fields(frame)})
+                                      for frame in scan.frames))
+    fps = real_number(meta.get("fps"))
+    if fps is None or not 0 < fps <= MAX_FPS:
+        raise DemoError(meta_path, f"fps must be a number in (0, {MAX_FPS:g}] [Hz], got {brief(meta.get('fps'))}")
+    registration = meta.get("registration")
+    if registration not in REGISTRATIONS:
+        raise DemoError(meta_path, f"registration must be one of {', '.join(REGISTRATIONS)}, got {brief(registration)}")
+    index, grasped = _stream(meta.get("frames"), scan, fps, meta_path)
+    marker = None if meta.get("anchor") is None else anchor_from_json(meta["anchor"], meta_path, DemoError)
+    if marker is None and registration == "anchor":
+        raise DemoError(meta_path, "registration 'anchor' needs an anchor marker {dictionary, id, side_m}")
+    T_sphere_tip = _gripper(meta, meta_path)
+    recording = optional_object(meta, "recording", meta_path, DemoError)
+    layout = _layout(root, root_real)
     if marker is not None and layout.dictionary == marker.dictionary and marker.marker_id in layout:
         raise DemoError(meta_path, f"anchor marker id {marker.marker_id} is also on the tracking sphere")
-    return Demonstration(root, scan, float(fps), np.array(index, dtype=int), np.array(grasped, dtype=bool),
-                         registration, marker, layout, T_sphere_tip, meta.get("recording") or {})
+    return Demonstration(root, scan, fps, index, grasped, registration, marker, layout, T_sphere_tip, recording)
 
 
 class DemoWriter(StagedWriter):

@@ -113,7 +113,11 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
         progress: draw progress bars on stderr.
 
     Returns:
-        A validated SceneGraph; ``meta`` records the settings and per-stage times [s].
+        A validated SceneGraph with at least one object; ``meta`` records the settings and per-stage times [s].
+
+    Raises:
+        ScanError: the scan gives no object (no depth readings, or none the segmenter keeps): a graph
+            without objects is a failed build, not a memory to save.
     """
     if selection not in SELECTIONS:
         raise InputError(f"frame selection {selection!r} is not one of {', '.join(SELECTIONS)}")
@@ -140,6 +144,7 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
     small_depths: list[np.ndarray] = []
     use_ids = segmenter.reads_instances and scan.has_instances
     use_edges = segmenter.reads_depth_edges
+    n_points = 0
     for frame in progress_bar(scan.frames, label="fuse    ", enabled=progress):
         depth = frame.depth_m()[::s, ::s]
         small_depths.append(depth.astype(np.float16))
@@ -148,6 +153,7 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
             ids_image = frame.instances()[::s, ::s]
             keep &= ids_image > 0
         points, flat = backproject(depth, rays_small, frame.T_world_cam, keep)
+        n_points += len(points)
         edges = depth_gap_borders(depth, params.edge_jump_m).reshape(-1)[flat] if use_edges else None
         fuser.add(points, ids_image.reshape(-1)[flat] if use_ids else None, edges)
     cloud = fuser.finish()
@@ -177,6 +183,10 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
         object_points.append(points)
     object_ids = list(graph.objects)
     timing["denoise"] = time.perf_counter() - t0
+    if not object_ids:
+        where = f"within {params.max_depth_m} m" + (" and on an instance" if use_ids else "")
+        raise ScanError(scan.root, f"no object found: {n_points} depth readings ({where}) in {len(scan)} frames "
+                                   f"gave no object the {segmenter.name!r} segmenter keeps; a scene graph needs one")
 
     # 2. Frame selection.
     t0 = time.perf_counter()
