@@ -543,3 +543,9 @@ def test_save_refuses_arrays_changed_to_non_finite_or_non_float(graph, tmp_path)
     with pytest.raises(GraphError, match="dtype int64"):
         save_graph(graph, tmp_path / "g.npz")
     assert not (tmp_path / "g.npz").exists()
+
+
+def test_save_onto_a_directory_is_a_memory_file_error(graph, tmp_path):
+    (tmp_path / "g.npz").mkdir()
+    with pytest.raises(MemoryFileError, match="g.npz"):
+        save_graph(graph, tmp_path / "g.npz")

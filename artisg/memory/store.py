@@ -99,7 +99,8 @@ def save_graph(graph: SceneGraph, path: str | os.PathLike) -> Path:
     Raises:
         GraphError: if the graph breaks an invariant, holds a non-finite or non-float array,
             has metadata that is not plain JSON (NaN, numpy values...) or exceeds the file's limits.
-        MemoryFileError: if the folder does not exist.
+        MemoryFileError: if the folder does not exist, or the disk refuses the write (full,
+            read-only, no permission); the previous file is then unchanged.
 
     Returns:
         The path written.
@@ -112,7 +113,7 @@ def save_graph(graph: SceneGraph, path: str | os.PathLike) -> Path:
     arrays[_STRUCTURE_KEY] = np.frombuffer(text, dtype=np.uint8)
     if not path.parent.is_dir():
         raise MemoryFileError(path, f"folder {path.parent} does not exist")
-    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays), error=MemoryFileError)
     return path
 
 
