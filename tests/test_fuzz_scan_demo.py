@@ -29,7 +29,7 @@ K = PinholeIntrinsics(16, 12, 14.0, 14.0, 7.5, 5.5)  # tiny frames: the fuzz's c
 N_FRAMES = 3
 FPS = 10.0
 ANCHOR = AnchorMarker("DICT_4X4_50", 40, 0.16)
-FUZZ = settings(derandomize=True, deadline=None, max_examples=250,
+FUZZ = settings(derandomize=True, deadline=None, max_examples=1000,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
