@@ -10,7 +10,7 @@ def _rebuild_error(cls: type, args: tuple, state: dict) -> "ArtisgError":
 
 
 class ArtisgError(Exception):
-    """Root of all ArtiSG errors. The CLI turns these into one line on stderr and exit code 2.
+    """Root of all ArtiSG errors. The CLI turns these into one line on stderr and exit code 2 (1 for a TaskFailedError).
 
     Errors pickle with their message and attributes whatever their __init__ takes, so one raised in a worker
     process (the evaluations' --workers) reaches the parent as itself: by default an exception is rebuilt as
@@ -19,6 +19,14 @@ class ArtisgError(Exception):
 
     def __reduce__(self):
         return _rebuild_error, (type(self), self.args, dict(self.__dict__))
+
+
+class TaskFailedError(ArtisgError):
+    """The input was valid but the task could not be done (a scan that shows no object to build a graph of).
+
+    The CLI prints it as ``artisg: failed: <message>`` and exits 1, like a task that ran and failed; the
+    previous output stays as it was.
+    """
 
 
 class InputError(ArtisgError):

@@ -247,8 +247,9 @@ def test_cli_build_of_a_scan_without_objects_fails_and_keeps_the_old_memory(tmp_
     out = tmp_path / "g.npz"
     out.write_bytes(b"the old memory")
     rc = main(["--no-record", "build", str(scan), "--out", str(out), "--encoder", "none", "--json"])
-    assert rc != 0 and out.read_bytes() == b"the old memory"
-    assert "no object found" in capsys.readouterr().err
+    assert rc == 1 and out.read_bytes() == b"the old memory"  # the task failed on valid input: exit 1, not 2
+    err = capsys.readouterr().err
+    assert err.startswith("artisg: failed: ") and "no object found" in err and err.count("\n") == 1
 
 
 def test_cli_build_writes_a_loadable_graph(tabletop, tmp_path, capsys):

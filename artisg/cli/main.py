@@ -13,7 +13,7 @@ import threading
 import traceback
 from typing import Sequence
 
-from artisg.errors import ArtisgError
+from artisg.errors import ArtisgError, TaskFailedError
 
 EXIT_OK = 0
 EXIT_TASK_FAILED = 1
@@ -211,9 +211,10 @@ def _run(argv: list[str], debug: bool) -> int:
     except ArtisgError as exc:
         if debug:
             traceback.print_exception(exc)
-        _say(f"artisg: error: {one_line(exc)}")
-        summary = f"no result: error: {one_line(exc)}"
-        return EXIT_BAD_INPUT
+        failed = isinstance(exc, TaskFailedError)  # valid input, a task that could not be done: exit 1
+        _say(f"artisg: {'failed' if failed else 'error'}: {one_line(exc)}")
+        summary = f"no result: {'failed' if failed else 'error'}: {one_line(exc)}"
+        return EXIT_TASK_FAILED if failed else EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
         summary = f"no result: interrupted ({signal_name(getattr(exc, 'signum', signal.SIGINT))})"
         return _interrupted(exc)

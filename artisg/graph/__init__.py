@@ -1,6 +1,6 @@
 """Scene-graph initialisation from a scan (paper IV-A): fused cloud, object nodes, top-k frames, element nodes."""
 
-from artisg.graph.builder import BuildParams, build_graph
+from artisg.graph.builder import BuildParams, NoObjectsError, build_graph
 from artisg.graph.element_detector import DepthRegionDetector, ElementDetector, ElementMask
 from artisg.graph.segmenter import GeometricSegmenter, Instance, InstanceSegmenter, LabelReadingSegmenter
 
@@ -13,5 +13,6 @@ __all__ = [
     "Instance",
     "InstanceSegmenter",
     "LabelReadingSegmenter",
+    "NoObjectsError",
     "build_graph",
 ]

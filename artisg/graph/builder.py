@@ -10,7 +10,7 @@ from typing import Protocol, Sequence
 import cv2
 import numpy as np
 
-from artisg.errors import InputError
+from artisg.errors import InputError, TaskFailedError
 from artisg.graph.denoise import DenoiseParams, denoise_instance
 from artisg.graph.element_detector import ELEMENT_LABELS, DepthRegionDetector, ElementDetector
 from artisg.graph.element_fusion import ElementFusionParams, ElementObservation, FusedElement, fuse_observations
@@ -24,6 +24,10 @@ from artisg.registration.anchor_pose import AnchorNotFound, anchor_sightings, lo
 from artisg.scan import Scan
 from artisg.scan.folder import ScanError
 from robots.camera import PinholeIntrinsics
+
+
+class NoObjectsError(ScanError, TaskFailedError):
+    """The scan is well formed but shows no object the segmenter keeps (all-zero depth, an empty room)."""
 
 
 class CropEncoder(Protocol):
@@ -185,7 +189,7 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
     timing["denoise"] = time.perf_counter() - t0
     if not object_ids:
         where = f"within {params.max_depth_m} m" + (" and on an instance" if use_ids else "")
-        raise ScanError(scan.root, f"no object found: {n_points} depth readings ({where}) in {len(scan)} frames "
+        raise NoObjectsError(scan.root, f"no object found: {n_points} depth readings ({where}) in {len(scan)} frames "
                                    f"gave no object the {segmenter.name!r} segmenter keeps; a scene graph needs one")
 
     # 2. Frame selection.
