@@ -94,11 +94,49 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, error: ErrorFact
     return atomic_write(path, lambda f: f.write(data), error=error)
 
 
+def _previous_folder(final: Path) -> Path:
+    """Where publish_folder keeps the previous ``final`` while the new one moves in: ``.<name>.old``."""
+    return final.with_name(f".{final.name}.old")
+
+
+def recover_folder(final: str | os.PathLike) -> None:
+    """Undo what a kill inside publish_folder left: put a previous folder back where ``final`` is missing,
+    or remove the kept copy where the new folder made it into place."""
+    final = Path(final)
+    previous = _previous_folder(final)
+    if previous.is_dir() and not previous.is_symlink():
+        if final.exists():
+            shutil.rmtree(previous, ignore_errors=True)
+        else:
+            os.replace(previous, final)
+
+
+def publish_folder(staged: str | os.PathLike, final: str | os.PathLike) -> Path:
+    """Move the finished folder ``staged`` onto ``final``, replacing a previous one.
+
+    Two renames, so not atomic: a kill between them leaves the previous folder in ``.<name>.old``,
+    which recover_folder (called by staging_dir, so by the next writer of ``final``) puts back.
+    """
+    final = Path(final)
+    if final.exists():
+        previous = _previous_folder(final)
+        shutil.rmtree(previous, ignore_errors=True)
+        os.replace(final, previous)
+        os.replace(staged, final)
+        shutil.rmtree(previous, ignore_errors=True)
+    else:
+        os.replace(staged, final)
+    _fsync_folder(final.parent)
+    return final
+
+
 def staging_dir(final: str | os.PathLike) -> Path:
     """A new hidden temporary folder ``.<name>.<pid>.<random>.tmp`` beside ``final``, with ordinary
-    permissions, to be moved onto it when complete. Stale staging folders of ``final`` are swept first."""
+    permissions, to be moved onto it when complete. Stale staging folders of ``final`` are swept first,
+    and a previous folder that a killed publish_folder left aside is put back."""
     final = Path(final)
     sweep_stale(final.parent, final.name)
+    recover_folder(final)
     tmp = Path(tempfile.mkdtemp(prefix=_prefix(final.name), suffix=TMP_SUFFIX, dir=final.parent))
     try:
         os.chmod(tmp, 0o777 & ~_current_umask())

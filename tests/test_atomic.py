@@ -340,3 +340,31 @@ def test_folder_commands_refuse_an_unwritable_out_before_rendering(command, tmp_
     monkeypatch.setattr(atomic.tempfile, "mkdtemp", mkdtemp)
     assert "cannot be written: No space left on device (ENOSPC)" in _run(argv(str(tmp_path / "out")), capsys)
     assert not (tmp_path / "out").exists() and _leftovers(tmp_path) == []
+
+
+def test_a_kill_between_the_folder_renames_loses_nothing(tmp_path):
+    """publish_folder's two renames: a kill after the first left the only copy of the previous folder in
+    .<name>.old, and the next writer removed it."""
+    from artisg.atomic import publish_folder, staging_dir
+
+    final = tmp_path / "scan"
+    final.mkdir()
+    (final / "scan.json").write_text("previous")
+    os.replace(final, tmp_path / ".scan.old")  # what the kill left: the first rename done, not the second
+    stage = staging_dir(final)  # the next writer
+    assert (final / "scan.json").read_text() == "previous" and not (tmp_path / ".scan.old").exists()
+    (stage / "scan.json").write_text("new")
+    publish_folder(stage, final)
+    assert (final / "scan.json").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scan"]
+
+
+def test_a_kill_after_the_folder_renames_leaves_no_copy(tmp_path):
+    from artisg.atomic import staging_dir
+
+    final, kept = tmp_path / "scan", tmp_path / ".scan.old"
+    final.mkdir()
+    kept.mkdir()  # the kill came after both renames, before the kept copy was removed
+    stage = staging_dir(final)
+    assert final.is_dir() and not kept.exists()
+    stage.rmdir()

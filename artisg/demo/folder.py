@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from artisg.atomic import StagedWriter, staging_dir
+from artisg.atomic import StagedWriter, publish_folder, staging_dir
 from artisg.errors import ArtisgError
 from artisg.registration.anchor_marker import ANCHOR_CORNER_ORDER, AnchorMarker
 from artisg.scan.folder import (SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, anchor_from_json,
@@ -289,14 +289,7 @@ class DemoWriter(StagedWriter):
             staged = self._scan.close()
             save_layout(self._layout, staged / LAYOUT_JSON)
             (staged / DEMO_JSON).write_text(json.dumps(self._meta, indent=1) + "\n")
-            if self.root.exists():
-                old = self.root.with_name(f".{self.root.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(self.root, old)
-                os.replace(staged, self.root)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(staged, self.root)
+            publish_folder(staged, self.root)
         finally:
             shutil.rmtree(self._stage, ignore_errors=True)
         return self.root

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from artisg.atomic import StagedWriter, staging_dir
+from artisg.atomic import StagedWriter, publish_folder, staging_dir
 from artisg.errors import ArtisgError
 from artisg.registration.anchor_marker import AnchorMarker, AnchorMarkerError
 from robots.camera import PinholeIntrinsics
@@ -562,15 +562,7 @@ class ScanWriter(StagedWriter):
         if self.with_instances:
             meta["instances"] = {str(i): {"label": lab} for i, lab in sorted(self.instance_labels.items())}
         (self._tmp / SCAN_JSON).write_text(json.dumps(meta, indent=1))
-        if self.root.exists():
-            old = self.root.with_name(f".{self.root.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(self.root, old)
-            os.replace(self._tmp, self.root)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(self._tmp, self.root)
-        return self.root
+        return publish_folder(self._tmp, self.root)
 
     def abort(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
