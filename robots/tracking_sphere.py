@@ -16,6 +16,9 @@ the marker sits on that base edge, as large as the margin allows.
 from __future__ import annotations
 
 import json
+import os
+import reprlib
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Sequence
@@ -34,6 +37,27 @@ DEFAULT_LAYOUT_PATH = Path(__file__).with_name("data") / "umi_sphere_layout.json
 
 # Tolerance on | |n| - 1 | for a stored face normal.
 NORMAL_NORM_TOL = 1e-3
+# The layout file is ~6 kB for 26 markers; even a 1000-marker dictionary's layout stays under 1 MiB.
+MAX_LAYOUT_BYTES = 4 * 2**20
+# int() of a long digit string is quadratic and refused past 4300 digits; no layout field needs more than a few.
+MAX_JSON_INT_DIGITS = 1000
+# A hand-held tracking object fits in a 1 m ball about its origin; larger coordinates mean mm or another frame [m].
+MAX_CORNER_COORD_M = 1.0
+# No printed ArUco marker is under 1 mm a side; shorter edges are coincident corners [m].
+MIN_MARKER_SIDE_M = 1e-3
+# A printed marker's corners are right angles; a corner sine under 0.5 (angle outside 30..150 deg) is no square.
+MIN_CORNER_SINE = 0.5
+# A stored normal this far [deg] from the normal of its marker's corners belongs to another face.
+MAX_NORMAL_TILT_DEG = 10.0
+# A printed marker is flat: corners further than this fraction of its side off their mean plane are not one marker.
+MAX_MARKER_FLATNESS = 0.1
+# The free-text "frame" note of a layout file [characters].
+MAX_NOTE_CHARS = 200
+# Message excerpts of a bad value [characters].
+_BRIEF_CHARS = 80
+_LAYOUT_KEYS: tuple[str, ...] = ("format", "version", "frame", "units", "dictionary", "corner_order", "markers")
+_OPTIONAL_LAYOUT_KEYS: tuple[str, ...] = ("frame",)
+_MARKER_KEYS: tuple[str, ...] = ("id", "corners", "normal")
 # Vertices within this distance [m] of a face's support plane belong to the face.
 _FACE_PLANE_TOL = 1e-9
 # A normal this close to unit length is taken as stored, not renormalised.
@@ -49,11 +73,31 @@ class MarkerLayoutError(RobotModelError):
         super().__init__(f"{self.path}: {problem}")
 
 
+# The names aruco_dictionary accepts: cv2.aruco's predefined DICT_* constants.
+ARUCO_DICTIONARIES: tuple[str, ...] = tuple(
+    sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_") and isinstance(getattr(cv2.aruco, n), int))
+)
+
+
+def brief(value) -> str:
+    """A short, safe description of any value for a one-line message (no huge or deeply nested repr)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = reprlib.repr(value)  # depth- and length-limited
+    except Exception:  # e.g. a huge integer inside a list: repr refuses past 4300 digits
+        text = f"a {type(value).__name__}"
+    if len(text) <= _BRIEF_CHARS:
+        return text
+    if isinstance(value, (list, dict)):
+        return f"a {type(value).__name__} of {len(value)} items"
+    return text[: _BRIEF_CHARS - 3] + "..."
+
+
 def aruco_dictionary(name: str):
-    """The predefined cv2.aruco dictionary called ``name`` (e.g. "DICT_4X4_50")."""
-    if not name.startswith("DICT_") or not isinstance(getattr(cv2.aruco, name, None), int):
-        valid = sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
-        raise RobotModelError(f"unknown ArUco dictionary {name!r}; choose one of {', '.join(valid)}")
+    """The predefined cv2.aruco dictionary called ``name`` (one of ARUCO_DICTIONARIES, e.g. "DICT_4X4_50")."""
+    if not isinstance(name, str) or name not in ARUCO_DICTIONARIES:
+        raise RobotModelError(f"unknown ArUco dictionary {brief(name)}; choose one of {', '.join(ARUCO_DICTIONARIES)}")
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 
@@ -297,42 +341,160 @@ def layout_to_dict(layout: MarkerLayout) -> dict:
 
 
 def save_layout(layout: MarkerLayout, path: str | Path) -> None:
-    """Write ``layout`` as JSON to ``path``, one marker a line."""
+    """Write ``layout`` as JSON to ``path``, one marker a line.
+
+    Raises MarkerLayoutError, writing nothing, if the file would not pass `load_layout`.
+    """
     doc = layout_to_dict(layout)
+    try:
+        _layout_from_doc(path, doc)
+    except MarkerLayoutError as e:
+        raise MarkerLayoutError(path, f"refusing to write a layout that load_layout would refuse: {e.problem}") from None
     markers = doc.pop("markers")
-    head = json.dumps(doc, indent=1)[:-2]  # drop the closing "\n}"
-    body = ",\n".join("  " + json.dumps(m) for m in markers)
+    head = json.dumps(doc, indent=1, allow_nan=False)[:-2]  # drop the closing "\n}"
+    body = ",\n".join("  " + json.dumps(m, allow_nan=False) for m in markers)
     Path(path).write_text(f'{head},\n "markers": [\n{body}\n ]\n}}\n')
 
 
-def _check_markers(path, markers, dictionary: str) -> MarkerLayout:
-    if not isinstance(markers, list) or not markers:
-        raise MarkerLayoutError(path, "'markers' must be a non-empty list")
-    n_dict = aruco_dictionary(dictionary).bytesList.shape[0]
+def load_layout(path: str | Path = DEFAULT_LAYOUT_PATH) -> MarkerLayout:
+    """Read and validate a layout JSON file (e.g. a calibration of a real print).
+
+    The file (a symlink is followed) must be a regular file of at most MAX_LAYOUT_BYTES of UTF-8 JSON without
+    duplicate keys or NaN/Infinity; every field is checked for its type, range and shape, unknown keys are refused.
+
+    Raises:
+        MarkerLayoutError: naming the file, the field, the value and what is allowed.
+    """
+    try:
+        path = Path(path)
+    except TypeError:
+        raise MarkerLayoutError(brief(path), "a layout path must be a str or os.PathLike") from None
+    return _layout_from_doc(path, _parse_json(path, _read_text(path)))
+
+
+def _read_text(path: Path) -> str:
+    """The file's text: a regular file (after symlinks) of at most MAX_LAYOUT_BYTES, UTF-8."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # O_NONBLOCK: a FIFO must not hang the open
+    except FileNotFoundError:
+        raise MarkerLayoutError(path, "file not found") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL in the path
+        raise MarkerLayoutError(path, f"cannot open ({e})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise MarkerLayoutError(path, "not a regular file; a layout must be a JSON file")
+        if st.st_size > MAX_LAYOUT_BYTES:
+            raise MarkerLayoutError(path, f"file is {st.st_size} bytes; a layout has at most {MAX_LAYOUT_BYTES}")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            raw = f.read(MAX_LAYOUT_BYTES + 1)  # a file growing after fstat is still capped
+    except OSError as e:
+        raise MarkerLayoutError(path, f"cannot read ({e})") from None
+    finally:
+        os.close(fd)
+    if len(raw) > MAX_LAYOUT_BYTES:
+        raise MarkerLayoutError(path, f"file is over {MAX_LAYOUT_BYTES} bytes, the most a layout has")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MarkerLayoutError(path, f"not UTF-8 text ({e.reason} at byte {e.start})") from None
+
+
+def _parse_json(path: Path, text: str):
+    """Strict JSON: duplicate keys, NaN/Infinity and integers over MAX_JSON_INT_DIGITS digits are refused."""
+
+    def pairs(items):
+        obj = {}
+        for key, value in items:
+            if key in obj:
+                raise MarkerLayoutError(path, f"duplicate key {brief(key)} in one JSON object")
+            obj[key] = value
+        return obj
+
+    def constant(name):
+        raise MarkerLayoutError(path, f"{name} is not allowed; layout numbers must be finite")
+
+    def integer(digits):
+        if len(digits) > MAX_JSON_INT_DIGITS:
+            raise MarkerLayoutError(path, f"an integer of {len(digits)} digits; at most {MAX_JSON_INT_DIGITS}")
+        return int(digits)
+
+    try:
+        return json.loads(text, object_pairs_hook=pairs, parse_constant=constant, parse_int=integer)
+    except json.JSONDecodeError as e:
+        raise MarkerLayoutError(path, f"cannot parse JSON ({e})") from None
+    except RecursionError:
+        raise MarkerLayoutError(path, "JSON nested too deeply; a layout is 4 levels deep") from None
+
+
+def _check_keys(path, where: str, obj, allowed: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
+    """``obj`` is a dict whose keys are all in ``allowed``, and all of them but ``optional`` present."""
+    if not isinstance(obj, dict):
+        raise MarkerLayoutError(path, f"{where} must be a JSON object with keys {', '.join(allowed)}, got {brief(obj)}")
+    unknown = [k for k in obj if k not in allowed]
+    if unknown:
+        raise MarkerLayoutError(path, f"{where}: unknown key {brief(unknown[0])}; allowed: {', '.join(allowed)}")
+    missing = [k for k in allowed if k not in obj and k not in optional]
+    if missing:
+        raise MarkerLayoutError(path, f"{where}: missing key {missing[0]!r}; required: "
+                                      f"{', '.join(k for k in allowed if k not in optional)}")
+
+
+def _number(path, where: str, value, bound: float) -> float:
+    """A JSON number (not a bool, not a string) in [-bound, bound], as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MarkerLayoutError(path, f"{where} must be a number, got {brief(value)}")
+    if not -bound <= value <= bound:  # also refuses NaN; an int is compared exactly, never overflowing a float
+        raise MarkerLayoutError(path, f"{where} must be a finite number in [-{bound}, {bound}], got {brief(value)}")
+    return float(value)
+
+
+def _numbers(path, where: str, value, n: int, bound: float) -> list[float]:
+    if not isinstance(value, list) or len(value) != n:
+        raise MarkerLayoutError(path, f"{where} must be a list of {n} numbers, got {brief(value)}")
+    return [_number(path, f"{where}[{i}]", x, bound) for i, x in enumerate(value)]
+
+
+def _layout_from_doc(path, doc) -> MarkerLayout:
+    """Check a parsed layout document field by field (see `layout_to_dict`)."""
+    _check_keys(path, "layout", doc, _LAYOUT_KEYS, _OPTIONAL_LAYOUT_KEYS)
+    if not isinstance(doc["format"], str) or doc["format"] != LAYOUT_FORMAT:
+        raise MarkerLayoutError(path, f"not a marker layout: format must be {LAYOUT_FORMAT!r}, got {brief(doc['format'])}")
+    version = doc["version"]
+    if type(version) is not int or version != LAYOUT_VERSION:  # type(): True == 1 and 1.0 == 1
+        raise MarkerLayoutError(path, f"layout version {brief(version)} is not supported (expected {LAYOUT_VERSION})")
+    frame = doc.get("frame", "")
+    if not isinstance(frame, str) or len(frame) > MAX_NOTE_CHARS:
+        raise MarkerLayoutError(path, f"frame must be a note of at most {MAX_NOTE_CHARS} characters, got {brief(frame)}")
+    if not isinstance(doc["units"], str) or doc["units"] != "m":
+        raise MarkerLayoutError(path, f"units must be 'm', got {brief(doc['units'])}")
+    if not isinstance(doc["corner_order"], list) or doc["corner_order"] != list(CORNER_ORDER):
+        raise MarkerLayoutError(path, f"corner_order must be {list(CORNER_ORDER)}, got {brief(doc['corner_order'])}")
+    dictionary = doc["dictionary"]
+    try:
+        n_dict = aruco_dictionary(dictionary).bytesList.shape[0]
+    except RobotModelError as e:
+        raise MarkerLayoutError(path, f"dictionary: {e}") from None
+    return _check_markers(path, doc["markers"], dictionary, n_dict)
+
+
+def _check_markers(path, markers, dictionary: str, n_dict: int) -> MarkerLayout:
+    if not isinstance(markers, list) or not 1 <= len(markers) <= n_dict:
+        raise MarkerLayoutError(
+            path, f"markers must be a list of 1 to {n_dict} markers (the size of {dictionary}), got {brief(markers)}"
+        )
     ids, corners, normals = [], [], []
     for k, m in enumerate(markers):
-        if not isinstance(m, dict) or not {"id", "corners", "normal"} <= m.keys():
-            raise MarkerLayoutError(path, f"marker #{k} must be an object with 'id', 'corners', 'normal'")
+        _check_keys(path, f"markers[{k}]", m, _MARKER_KEYS)
         mid = m["id"]
-        if not isinstance(mid, int) or isinstance(mid, bool) or not 0 <= mid < n_dict:
-            raise MarkerLayoutError(path, f"marker #{k}: id {mid!r} is not an integer in [0, {n_dict}) of {dictionary}")
-        try:
-            c = np.array(m["corners"], dtype=float)
-            n = np.array(m["normal"], dtype=float)
-        except (TypeError, ValueError) as e:
-            raise MarkerLayoutError(path, f"marker id {mid}: corners/normal are not numbers ({e})") from None
-        if c.shape != (4, 3) or n.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
-            raise MarkerLayoutError(
-                path, f"marker id {mid}: corners must be 4x3 and normal 3 finite numbers, got {c.shape}, {n.shape}"
-            )
-        if abs(np.linalg.norm(n) - 1.0) > NORMAL_NORM_TOL:
-            raise MarkerLayoutError(path, f"marker id {mid}: normal {n.tolist()} is not a unit vector")
-        if np.cross(c[1] - c[0], c[3] - c[0]) @ n >= 0:
-            raise MarkerLayoutError(
-                path,
-                f"marker id {mid}: corners are not in the order {', '.join(CORNER_ORDER)} seen from outside "
-                "(they turn the wrong way about the outward normal)",
-            )
+        if type(mid) is not int or not 0 <= mid < n_dict:
+            raise MarkerLayoutError(path, f"marker #{k}: id {brief(mid)} is not an integer in [0, {n_dict}) of {dictionary}")
+        where = f"marker id {mid}: corners/normal:"
+        if not isinstance(m["corners"], list) or len(m["corners"]) != 4:
+            raise MarkerLayoutError(path, f"{where} corners must be a list of 4 corners [x, y, z], got {brief(m['corners'])}")
+        c = np.array([_numbers(path, f"{where} corners[{j}]", p, 3, MAX_CORNER_COORD_M) for j, p in enumerate(m["corners"])])
+        n = np.array(_numbers(path, f"{where} normal", m["normal"], 3, 1.0 + NORMAL_NORM_TOL))
+        _check_marker_geometry(path, mid, c, n)
         ids.append(mid)
         corners.append(c)
         norm = np.linalg.norm(n)
@@ -343,31 +505,41 @@ def _check_markers(path, markers, dictionary: str) -> MarkerLayout:
     return MarkerLayout(dictionary, np.array(ids), np.array(corners), np.array(normals))
 
 
-def load_layout(path: str | Path = DEFAULT_LAYOUT_PATH) -> MarkerLayout:
-    """Read and validate a layout JSON file (e.g. a calibration of a real print)."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise MarkerLayoutError(path, "file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise MarkerLayoutError(path, f"cannot read JSON ({e})") from None
-    if not isinstance(doc, dict) or doc.get("format") != LAYOUT_FORMAT:
-        raise MarkerLayoutError(path, f"not a marker layout (expected format {LAYOUT_FORMAT!r})")
-    if doc.get("version") != LAYOUT_VERSION:
-        raise MarkerLayoutError(path, f"layout version {doc.get('version')!r} is not supported (expected {LAYOUT_VERSION})")
-    if doc.get("units") != "m":
-        raise MarkerLayoutError(path, f"units must be 'm', got {doc.get('units')!r}")
-    if doc.get("corner_order") != list(CORNER_ORDER):
-        raise MarkerLayoutError(path, f"corner_order must be {list(CORNER_ORDER)}, got {doc.get('corner_order')!r}")
-    dictionary = doc.get("dictionary")
-    if not isinstance(dictionary, str):
-        raise MarkerLayoutError(path, f"'dictionary' must be a cv2.aruco dictionary name, got {dictionary!r}")
-    try:
-        aruco_dictionary(dictionary)
-    except RobotModelError as e:
-        raise MarkerLayoutError(path, str(e)) from None
-    return _check_markers(path, doc.get("markers"), dictionary)
+def _check_marker_geometry(path, mid: int, c: np.ndarray, n: np.ndarray) -> None:
+    """Corners c [m], shape (4, 3), make a flat, square-ish marker turning clockwise about the unit normal n, shape (3,)."""
+    norm = float(np.linalg.norm(n))
+    if abs(norm - 1.0) > NORMAL_NORM_TOL:
+        raise MarkerLayoutError(path, f"marker id {mid}: normal {n.tolist()} has length {norm:.6g}, "
+                                      f"not 1 (within {NORMAL_NORM_TOL})")
+    n = n / norm
+    edges = np.roll(c, -1, axis=0) - c
+    sides = np.linalg.norm(edges, axis=1)
+    if sides.min() < MIN_MARKER_SIDE_M:
+        j = int(np.argmin(sides))
+        raise MarkerLayoutError(path, f"marker id {mid}: corners {j} and {(j + 1) % 4} are {sides[j]:.3g} m apart; "
+                                      f"a marker side is at least {MIN_MARKER_SIDE_M} m")
+    sines = np.cross(edges, np.roll(edges, -1, axis=0)) @ n / (sides * np.roll(sides, -1))
+    if np.all(sines > 0):
+        raise MarkerLayoutError(
+            path,
+            f"marker id {mid}: corners are not in the order {', '.join(CORNER_ORDER)} seen from outside "
+            "(they turn the wrong way about the outward normal)",
+        )
+    if np.any(sines > -MIN_CORNER_SINE):
+        k = int(np.argmax(sines))
+        raise MarkerLayoutError(path, f"marker id {mid}: corner {(k + 1) % 4} is no square corner: the sine of its "
+                                      f"angle (clockwise seen from outside) is {0.0 - sines[k]:.3g}, allowed at least "
+                                      f"{MIN_CORNER_SINE} (30 to 150 deg)")
+    plane = np.cross(c[3] - c[1], c[2] - c[0])  # outward normal of the corners' plane
+    plane /= np.linalg.norm(plane)
+    tilt = float(np.degrees(np.arccos(np.clip(plane @ n, -1.0, 1.0))))
+    if tilt > MAX_NORMAL_TILT_DEG:
+        raise MarkerLayoutError(path, f"marker id {mid}: normal {n.tolist()} is {tilt:.1f} deg off its corners' plane; "
+                                      f"allowed at most {MAX_NORMAL_TILT_DEG} deg")
+    off_plane = float(np.abs((c - c.mean(axis=0)) @ plane).max())
+    if off_plane > MAX_MARKER_FLATNESS * sides.mean():
+        raise MarkerLayoutError(path, f"marker id {mid}: a corner is {off_plane:.3g} m off the marker's plane; "
+                                      f"allowed at most {MAX_MARKER_FLATNESS} of its side")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from artisg.demo import load_demo
 from artisg.errors import InputError
 from artisg.registration import (AnchorMarker, AnchorMarkerError, AnchorNotFound, anchor_pose_from_meta,
                                  locate_anchor, register_demo, yaw_translation_fit)
+from artisg.registration.anchor_marker import MAX_ANCHOR_SIDE_M, MIN_ANCHOR_SIDE_M
 from artisg.transforms import make_transform
 from robots.camera import PinholeIntrinsics
 
@@ -213,3 +214,52 @@ def test_a_sighting_with_an_occluded_edge_is_dropped():
     far_off = right + 40  # an object beyond the quiet zone does not count
     assert not edge_occluded(corners, _wall_depth(cam, T_wa, ((far_off, far_off + 40), near)), K.K)
     assert not edge_occluded(corners, np.full((K.height, K.width), np.nan), K.K)  # no depth: cannot judge
+
+
+# ---------------------------------------------------------------- anchor marker description: only AnchorMarkerError
+
+def test_anchor_side_of_a_huge_integer_is_an_anchor_error():
+    with pytest.raises(AnchorMarkerError, match="marker side must be a number in .*, got an integer of 1329 bits"):
+        AnchorMarker("DICT_4X4_50", 40, 10**400)  # math.isfinite(10**400) raised OverflowError
+
+
+def test_anchor_side_must_be_a_physical_size():
+    for side in (1e6, 1e-9, 2.5, 0.0, -0.16, float("nan"), float("inf"), True, "0.16", None, [0.16], np.float64("nan")):
+        with pytest.raises(AnchorMarkerError, match=rf"marker side must be a number in \[{MIN_ANCHOR_SIDE_M}, "
+                                                    rf"{MAX_ANCHOR_SIDE_M}\] \[m\]"):
+            AnchorMarker("DICT_4X4_50", 40, side)
+    m = AnchorMarker("DICT_4X4_50", np.int64(40), np.float32(0.125))
+    assert type(m.marker_id) is int and type(m.side_m) is float and m.side_m == 0.125
+    assert AnchorMarker("DICT_4X4_50", 40, 1).side_m == 1.0
+
+
+def test_anchor_dictionary_that_is_not_a_string_is_an_anchor_error():
+    for name in (5, None, ["DICT_4X4_50"], b"DICT_4X4_50"):  # aruco_dictionary raised AttributeError
+        with pytest.raises(AnchorMarkerError, match="anchor: dictionary: unknown ArUco dictionary.*DICT_4X4_50"):
+            AnchorMarker(name, 40, 0.16)
+
+
+def test_anchor_id_must_be_an_integer_in_the_dictionary_and_is_described_briefly():
+    for mid in (True, np.bool_(True), 40.0, "40", -1, 50, None):
+        with pytest.raises(AnchorMarkerError, match=r"anchor: marker id .* is not an integer in \[0, 50\) of DICT_4X4_50"):
+            AnchorMarker("DICT_4X4_50", mid, 0.16)
+    with pytest.raises(AnchorMarkerError, match="marker id an integer of 16610 bits"):
+        AnchorMarker("DICT_4X4_50", 10**5000, 0.16)  # its repr (over 4300 digits) raised ValueError
+
+
+def test_anchor_description_keys_are_checked():
+    assert AnchorMarker.from_dict(MARKER.as_dict()) == MARKER  # as_dict's frame and corner_order are allowed
+    assert AnchorMarker.from_dict({"dictionary": "DICT_4X4_50", "id": 40, "side_m": 0.16}) == MARKER
+    doc = {**MARKER.as_dict(), "size_mm": 160}
+    with pytest.raises(AnchorMarkerError, match="anchor: unknown key 'size_mm'; allowed: dictionary, id, side_m, frame, "
+                                                "corner_order"):
+        AnchorMarker.from_dict(doc)
+    with pytest.raises(AnchorMarkerError, match="anchor: missing key 'dictionary'"):
+        AnchorMarker.from_dict({"id": 40, "side_m": 0.16})  # was None into aruco_dictionary: AttributeError
+    with pytest.raises(AnchorMarkerError, match="anchor: corner_order must be"):
+        AnchorMarker.from_dict({**MARKER.as_dict(), "corner_order": ["bottom_left", "top_left", "top_right",
+                                                                     "bottom_right"]})
+    with pytest.raises(AnchorMarkerError, match="anchor: frame must be a note"):
+        AnchorMarker.from_dict({**MARKER.as_dict(), "frame": 5})
+    with pytest.raises(AnchorMarkerError, match="anchor must be an object"):
+        AnchorMarker.from_dict([MARKER.as_dict()])

@@ -16,10 +16,14 @@ from artisg.errors import RobotModelError
 from artisg.transforms import invert_transform, make_transform, quat_wxyz_from_xyzw
 from robots.camera import T_world_cam_from_mujoco, intrinsics_from_mujoco
 from robots.tracking_sphere import (
+    ARUCO_DICTIONARIES,
     DEFAULT_DESIGN,
     DEFAULT_LAYOUT_PATH,
+    MAX_LAYOUT_BYTES,
+    MarkerLayout,
     MarkerLayoutError,
     SphereDesign,
+    aruco_dictionary,
     SphereMarkerDetector,
     generate_layout,
     layout_to_dict,
@@ -253,3 +257,239 @@ def test_bad_inputs_raise():
         SphereDesign(first_id=30)
     with pytest.raises(RobotModelError, match="already has a body named 'umi'"):
         attach_umi(umi_spec())
+
+
+# ------------------------------------------------------------------ layout file: every bad input is a MarkerLayoutError
+
+SHIPPED_TEXT = DEFAULT_LAYOUT_PATH.read_text()
+
+
+def _write(tmp_path, doc_or_text, name="bad.json"):
+    path = tmp_path / name
+    path.write_text(doc_or_text if isinstance(doc_or_text, str) else json.dumps(doc_or_text))
+    return path
+
+
+def _shipped() -> dict:
+    return json.loads(SHIPPED_TEXT)
+
+
+def test_aruco_dictionary_refuses_non_strings_and_lists_the_valid_names(tmp_path):
+    for name in (5, None, b"DICT_4X4_50", ["DICT_4X4_50"], "DICT_", "dict_4x4_50"):
+        with pytest.raises(RobotModelError, match="unknown ArUco dictionary.*choose one of .*DICT_4X4_50"):
+            aruco_dictionary(name)
+    assert set(ARUCO_DICTIONARIES) >= {"DICT_4X4_50", "DICT_ARUCO_ORIGINAL"}
+    doc = _shipped()
+    doc["dictionary"] = 5
+    with pytest.raises(MarkerLayoutError, match=r"bad\.json: dictionary: unknown ArUco dictionary 5"):
+        load_layout(_write(tmp_path, doc))
+
+
+def test_deeply_nested_json_is_refused(tmp_path):
+    with pytest.raises(MarkerLayoutError, match="nested too deeply"):
+        load_layout(_write(tmp_path, "[" * 100_000 + "]" * 100_000))
+    with pytest.raises(MarkerLayoutError, match="nested too deeply"):
+        load_layout(_write(tmp_path, SHIPPED_TEXT.replace('"units"', '"x": ' + "[" * 50_000 + "]" * 50_000 + ', "units"')))
+
+
+def test_over_long_integers_are_refused(tmp_path):
+    text = SHIPPED_TEXT.replace('"id": 3,', '"id": 3' + "0" * 5000 + ",")
+    with pytest.raises(MarkerLayoutError, match="integer of 5001 digits"):
+        load_layout(_write(tmp_path, text))
+
+
+def test_huge_numbers_are_refused_naming_the_field(tmp_path):
+    for huge in (10**400, 1e300, -5.0):
+        doc = _shipped()
+        doc["markers"][2]["corners"][1][0] = huge
+        with pytest.raises(MarkerLayoutError, match=r"marker id 2: corners/normal: corners\[1\]\[0\] must be a finite "
+                                                    r"number in \[-1.0, 1.0\]"):
+            load_layout(_write(tmp_path, doc))
+
+
+def test_strings_are_not_numbers(tmp_path):
+    for where in ("corners", "normal"):
+        doc = _shipped()
+        cell = doc["markers"][0][where]
+        if where == "corners":
+            cell[0][0] = str(cell[0][0])
+        else:
+            cell[0] = str(cell[0])
+        with pytest.raises(MarkerLayoutError, match=rf"marker id 0: corners/normal: {where}\[0\].* must be a number, got '"):
+            load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    doc["markers"][4]["id"] = "4"
+    with pytest.raises(MarkerLayoutError, match=r"marker #4: id '4' is not an integer"):
+        load_layout(_write(tmp_path, doc))
+
+
+def test_bools_are_not_numbers(tmp_path):
+    doc = _shipped()
+    doc["markers"][0]["normal"] = [True, False, False]  # json: [true, false, false] == [1.0, 0.0, 0.0] to numpy
+    with pytest.raises(MarkerLayoutError, match=r"normal\[0\] must be a number, got True"):
+        load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    doc["version"] = True  # True == 1
+    with pytest.raises(MarkerLayoutError, match="layout version True is not supported"):
+        load_layout(_write(tmp_path, doc))
+
+
+def test_nan_and_infinity_are_refused_anywhere(tmp_path):
+    for token in ("NaN", "Infinity", "-Infinity"):
+        text = SHIPPED_TEXT.replace('"frame": "sphere (origin at the polyhedron centre)"', f'"frame": {token}')
+        with pytest.raises(MarkerLayoutError, match=f"{token} is not allowed"):
+            load_layout(_write(tmp_path, text))
+
+
+def test_a_non_regular_file_is_refused_without_blocking(tmp_path):
+    import os
+    import threading
+
+    fifo = tmp_path / "layout.fifo"
+    os.mkfifo(fifo)
+
+    def writer():  # the old loader blocked on the open until a writer came, then read whatever it sent
+        try:
+            with open(fifo, "w") as f:
+                f.write(SHIPPED_TEXT)
+        except OSError:
+            pass
+
+    thread = threading.Thread(target=writer, daemon=True)
+    thread.start()
+    try:
+        with pytest.raises(MarkerLayoutError, match=r"layout\.fifo: not a regular file"):
+            load_layout(fifo)
+        with pytest.raises(MarkerLayoutError, match="not a regular file"):
+            load_layout(tmp_path)
+    finally:
+        fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # lets the writer's open return
+        thread.join(timeout=5)
+        os.close(fd)
+    link = tmp_path / "link.json"
+    link.symlink_to(DEFAULT_LAYOUT_PATH)  # the given path may be a symlink to a regular file
+    assert load_layout(link) == load_layout(DEFAULT_LAYOUT_PATH)
+
+
+def test_an_oversized_file_is_refused(tmp_path):
+    path = _write(tmp_path, SHIPPED_TEXT + " " * MAX_LAYOUT_BYTES)  # valid JSON, padded past the cap
+    with pytest.raises(MarkerLayoutError, match=f"a layout has at most {MAX_LAYOUT_BYTES}"):
+        load_layout(path)
+
+
+def test_bad_paths_are_layout_errors(tmp_path):
+    with pytest.raises(MarkerLayoutError, match="cannot open"):
+        load_layout(str(tmp_path / "a\0b.json"))
+    with pytest.raises(MarkerLayoutError, match="must be a str or os.PathLike"):
+        load_layout(5)
+
+
+def test_duplicate_keys_are_refused(tmp_path):
+    text = SHIPPED_TEXT.replace('"units": "m"', '"units": "mm", "units": "m"')
+    with pytest.raises(MarkerLayoutError, match="duplicate key 'units'"):
+        load_layout(_write(tmp_path, text))
+    text = SHIPPED_TEXT.replace('{"id": 7,', '{"id": 99, "id": 7,')
+    with pytest.raises(MarkerLayoutError, match="duplicate key 'id'"):
+        load_layout(_write(tmp_path, text))
+
+
+def test_unknown_keys_are_refused_listing_the_allowed_ones(tmp_path):
+    doc = _shipped()
+    doc["colour"] = "red"
+    with pytest.raises(MarkerLayoutError, match="layout: unknown key 'colour'; allowed: format, version, frame, units"):
+        load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    doc["markers"][3]["side"] = 0.03
+    with pytest.raises(MarkerLayoutError, match=r"markers\[3\]: unknown key 'side'; allowed: id, corners, normal"):
+        load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    del doc["units"]
+    with pytest.raises(MarkerLayoutError, match="layout: missing key 'units'"):
+        load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    del doc["frame"]  # a note only: optional
+    assert load_layout(_write(tmp_path, doc)) == load_layout(DEFAULT_LAYOUT_PATH)
+
+
+def test_header_fields_are_typed(tmp_path):
+    for key, value, match in (("version", 1.0, "layout version 1.0 is not supported"),
+                              ("frame", {"origin": "centre"}, "frame must be a note"),
+                              ("frame", "x" * 1000, "frame must be a note"),
+                              ("units", ["m"], "units must be 'm'"),
+                              ("format", None, "not a marker layout")):
+        doc = _shipped()
+        doc[key] = value
+        with pytest.raises(MarkerLayoutError, match=match):
+            load_layout(_write(tmp_path, doc))
+
+
+def test_wrong_shapes_name_the_field(tmp_path):
+    cases = (
+        (lambda m: m["corners"].pop(), r"corners must be a list of 4 corners"),
+        (lambda m: m["corners"][2].pop(), r"corners\[2\] must be a list of 3 numbers, got \["),
+        (lambda m: m["corners"][1].__setitem__(2, [0.0]), r"corners\[1\]\[2\] must be a number, got \[0.0\]"),
+        (lambda m: m.__setitem__("normal", [1.0, 0.0, 0.0, 0.0]), r"normal must be a list of 3 numbers"),
+        (lambda m: m.__setitem__("normal", {"x": 1.0}), r"normal must be a list of 3 numbers, got \{'x': 1.0\}"),
+    )
+    for change, match in cases:
+        doc = _shipped()
+        change(doc["markers"][0])
+        with pytest.raises(MarkerLayoutError, match=r"marker id 0: corners/normal: " + match):
+            load_layout(_write(tmp_path, doc))
+    doc = _shipped()
+    doc["markers"] = {"0": doc["markers"][0]}
+    with pytest.raises(MarkerLayoutError, match="markers must be a list of 1 to 50 markers"):
+        load_layout(_write(tmp_path, doc))
+
+
+def test_more_markers_than_the_dictionary_holds_are_refused_before_any_check(tmp_path):
+    doc = _shipped()
+    doc["markers"] = doc["markers"] * 2  # 52 > 50; ids repeat, but the count check comes first and is O(1)
+    with pytest.raises(MarkerLayoutError, match=r"markers must be a list of 1 to 50 markers \(the size of DICT_4X4_50\), "
+                                                r"got a list of 52 items"):
+        load_layout(_write(tmp_path, doc))
+
+
+def test_degenerate_marker_geometry_is_refused(tmp_path):
+    c = _shipped()["markers"][0]["corners"]
+    mid_point = list(np.mean(c, axis=0))
+    off_plane = [c[0], c[1], c[2], [c[3][0] + 0.01, c[3][1], c[3][2]]]  # 1 cm off a 3 cm marker's plane
+    cases = (
+        ({"corners": [c[0], c[1], c[3], c[2]]}, "corner .* is no square corner"),  # self-intersecting order
+        ({"corners": [c[0]] * 4}, "corners 0 and 1 are 0 m apart"),
+        ({"corners": [c[0], c[1], mid_point, c[3]]}, "corner 2 is no square corner"),
+        ({"corners": off_plane}, "off the marker's plane|deg off its corners' plane"),
+        ({"normal": [0.7071067811865476, 0.7071067811865476, 0.0]}, r"normal \[0.707.* is 45.0 deg off its corners' plane"),
+        ({"normal": [0.0, 0.0, 0.0]}, r"normal \[0.0, 0.0, 0.0\] has length 0"),
+        ({"normal": [0.9, 0.0, 0.0]}, r"normal \[0.9, 0.0, 0.0\] has length 0.9, not 1"),
+    )
+    for change, match in cases:
+        doc = _shipped()
+        doc["markers"][0].update(change)
+        with pytest.raises(MarkerLayoutError, match="marker id 0: " + match):
+            load_layout(_write(tmp_path, doc))
+
+
+def test_save_layout_refuses_what_load_layout_refuses(layout, tmp_path):
+    bad = MarkerLayout(layout.dictionary, layout.ids, layout.corners_sphere * 1000.0, layout.normals_sphere)  # mm
+    path = tmp_path / "mm.json"
+    with pytest.raises(MarkerLayoutError, match=r"mm\.json: refusing to write .*must be a finite number in"):
+        save_layout(bad, path)
+    assert not path.exists()
+    corners = layout.corners_sphere.copy()
+    corners[0, 0, 0] = np.nan
+    with pytest.raises(MarkerLayoutError, match="refusing to write"):
+        save_layout(MarkerLayout(layout.dictionary, layout.ids, corners, layout.normals_sphere), path)
+    assert not path.exists()
+
+
+def test_saved_calibrated_layouts_load_back_equal(layout, tmp_path):
+    rng = np.random.default_rng(7)
+    for first_id, dictionary in ((0, "DICT_4X4_50"), (200, "DICT_6X6_250")):
+        design = SphereDesign(dictionary=dictionary, first_id=first_id, edge_length=0.03)
+        nominal = generate_layout(design)
+        calibrated = MarkerLayout(dictionary, nominal.ids, nominal.corners_sphere + rng.normal(0, 2e-4, (26, 4, 3)),
+                                  nominal.normals_sphere)
+        path = tmp_path / f"{dictionary}.json"
+        save_layout(calibrated, path)
+        assert load_layout(path) == calibrated
