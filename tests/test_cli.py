@@ -16,6 +16,7 @@ from artisg.cli import scene_cmd
 from artisg.cli.main import EXIT_BROKEN_PIPE, MAX_MESSAGE_CHARS, main, one_line
 from artisg.errors import InputError
 from artisg.memory import save_graph
+from cli_run import exit_code  # tests/ is on sys.path under pytest
 
 
 def artisg(*args, cwd=None):
@@ -257,12 +258,22 @@ def test_a_target_that_names_nothing_is_bad_input(hashed_graph_file, monkeypatch
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["eval", "graph", "--k", "0"], "--k must be >= 1"),
+    (["eval", "graph", "--k", "0"], "argument --k: must be an integer in 1..1000, got '0'"),
     (["eval", "graph", "--noise", "loud"], "unknown noise preset 'loud'"),
     (["eval", "graph", "--encoder", "clip"], "unknown encoder 'clip'"),
     (["eval", "graph", "--scenes", "kitchen", "garage"], "unknown scene 'garage'"),
     (["eval", "graph", "--variants", "artisg", "magic"], "unknown variant 'magic'"),
-    (["eval", "graph", "--demo-open-s", "0"], "--demo-open-s must be > 0"),
+    (["eval", "graph", "--demo-open-s", "0"], "argument --demo-open-s: must be a number in [0.3, 30] s"),
+    (["eval", "graph", "--k", "1" + "0" * 30], "must be an integer in 1..1000"),
+    (["eval", "graph", "--demo-open-s", "1e30"], "must be a number in [0.3, 30] s"),
+    (["eval", "tracking", "--n", "1" + "0" * 30], "must be an integer in 1..100000"),
+    (["eval", "tracking", "--workers", "1" + "0" * 30], "must be an integer in 1..256"),
+    (["rollouts", "--workers", "1" + "0" * 30], "must be an integer in 1..256"),
+    (["rollouts", "--n", "1" + "0" * 30], "must be an integer in 1..100000"),
+    (["build", "scan", "--out", "g.npz", "--seed", "1_0"], "must be an integer in 0..4294967295, got '1_0'"),
+    (["memory", "kitchen", "--out", "m.npz", "--frames", "1" + "0" * 30], "must be an integer in 2..20000"),
+    (["scan", "kitchen", "--out", "s", "--frames", "nan"], "must be an integer in 1..20000"),
+    (["demo", "kitchen", "--out", "d", "--duration", "nan"], "must be a number in [0.3, 30] s"),
     (["eval", "graph", "--work-dir", "/nonexistent/artisg"], "is not an existing folder"),
     (["eval", "tracking", "--views", "sideways"], "unknown view 'sideways'"),
     (["eval", "tracking", "--methods", "artisg", "magic"], "unknown method 'magic'"),
@@ -276,5 +287,6 @@ def test_eval_arguments_are_checked_before_any_work(monkeypatch, argv, message, 
 
     monkeypatch.setattr(artisg.eval.graph_suite, "run_graph_suite", no_work)
     monkeypatch.setattr(artisg.eval.tracking_suite, "run_tracking_suite", no_work)
-    assert main(argv) == 2
-    assert message in capsys.readouterr().err
+    assert exit_code(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err

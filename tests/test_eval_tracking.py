@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from artisg.cli.main import main
+from cli_run import exit_code  # tests/ is on sys.path under pytest
 from artisg.eval.tracking_suite import (
     DRIFT_WINDOW_S,
     JOINT_TYPES,
@@ -152,10 +152,10 @@ def test_score_case_tracks_estimates_and_registers(rendered):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["eval", "tracking", "--n", "0"], "--n must be >= 1"),
+    (["eval", "tracking", "--n", "0"], "argument --n: must be an integer in 1..100000, got '0'"),
     (["eval", "tracking", "--n", "2", "--fault-n", "3"], "--fault-n must be in 0..--n"),
     (["eval", "tracking", "--n", "1", "--fault-n", "0", "--methods", "magic"], "unknown method 'magic'"),
 ])
 def test_bad_arguments_exit_2(argv, message, capsys):
-    assert main(argv) == 2
+    assert exit_code(argv) == 2
     assert message in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from artisg.cli.main import main
+from cli_run import exit_code  # tests/ is on sys.path under pytest
 from artisg.eval.rollouts import DECEPTIVE, rollout_cases, wilson_interval
 
 SUCCESS_FRACTION_MIN = 0.8
@@ -65,12 +66,12 @@ def test_wilson_interval_brackets_the_rate():
 
 @pytest.mark.parametrize("argv, message", [
     (["open", " "], "the target is empty"),
-    (["open", "microwave", "--seed", "-1"], "--seed must be >= 0"),
-    (["rollouts", "--n", "0"], "--n must be >= 1"),
+    (["open", "microwave", "--seed", "-1"], "argument --seed: must be an integer in 0..4294967295, got '-1'"),
+    (["rollouts", "--n", "0"], "argument --n: must be an integer in 1..100000"),
     (["rollouts", "--methods", "memory,magic"], "unknown magic"),
 ])
 def test_bad_arguments_exit_2(argv, message, capsys):
-    assert main(argv) == 2
+    assert exit_code(argv) == 2
     assert message in capsys.readouterr().err
 
 

@@ -431,9 +431,8 @@ def test_cli_wires_the_arguments(tmp_path, monkeypatch, capsys):
     args = _cli(["demo", "kitchen", "--object", "stove", "--out", str(tmp_path / "d")])
     with pytest.raises(InputError, match="several articulated elements"):
         args.run(args)
-    args = _cli(["demo", "kitchen", "--element", "x", "--duration", "99", "--out", str(tmp_path / "d")])
-    with pytest.raises(InputError, match="--duration must be between"):
-        args.run(args)
+    with pytest.raises(SystemExit):  # argparse refuses it: "argument --duration: must be a number in [0.3, 30] s"
+        _cli(["demo", "kitchen", "--element", "x", "--duration", "99", "--out", str(tmp_path / "d")])
 
 
 def test_person_steps_back_where_furniture_hides_the_anchor():

@@ -344,5 +344,5 @@ def test_cli_scan_json(tmp_path, capsys):
                                "noise": "none"}
     scan = load_scan(tmp_path / "s")
     assert len(scan) == 2 and (scan.intrinsics.width, scan.intrinsics.height) == (640, 480)
-    with pytest.raises(InputError, match="--frames must be between 1 and 20000, got 0"):
+    with pytest.raises(SystemExit):  # argparse refuses it: "argument --frames: must be an integer in 1..20000"
         _cli(["scan", "tabletop", "--frames", "0", "--out", str(tmp_path / "t")])

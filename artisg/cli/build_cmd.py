@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError, MemoryFileError
+from artisg.errors import MemoryFileError
 
 SEGMENTERS = ("labels", "geometric")
 SELECTIONS = ("topk", "random")  # mirrors artisg.graph.frame_selection.SELECTIONS without importing it
@@ -24,10 +25,10 @@ def add_parser(verbs) -> None:
                        help="'labels': read the scan's instance images (a trained instance segmenter's output); "
                             "'geometric': label-free planes + clustering (default: labels if the scan has "
                             "instance images, else geometric)")
-    build.add_argument("--k", type=int, default=DEFAULT_K, help=f"frames per object (default {DEFAULT_K})")
+    build.add_argument("--k", type=arguments.int_in(1, arguments.TOP_K_MAX), default=DEFAULT_K, help=f"frames per object (default {DEFAULT_K})")
     build.add_argument("--selection", choices=SELECTIONS, default="topk",
                        help="'topk' (contribution score) or 'random' (the ablation) (default topk)")
-    build.add_argument("--seed", type=int, default=0, help="seed of the random frame selection (default 0)")
+    build.add_argument("--seed", type=arguments.seed, default=0, help="seed of the random frame selection (default 0)")
     build.add_argument("--encoder", default="minilm",
                        help="text encoder for the open-vocabulary node features: minilm (default), hashing, or none")
     build.add_argument("--json", action="store_true", help="print one JSON document and no progress bar")
@@ -38,10 +39,6 @@ def add_parser(verbs) -> None:
 def _build(args) -> int:
     from artisg.cli.main import print_json
 
-    if args.k < 1:
-        raise InputError(f"--k must be >= 1, got {args.k}")
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
 
     import numpy as np
 

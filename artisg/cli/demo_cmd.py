@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError
 
 # The demo's random streams are drawn from (DEMO_RNG_TAG, demo seed): not the scene's, not the scan's.
 DEMO_RNG_TAG = 0xDE30
@@ -15,7 +15,7 @@ VIEWS = ("static", "dynamic")
 REGISTRATIONS = ("anchor", "shared")
 FAULT_CHOICES = ("hide-sphere", "drop-frames", "pose-jump", "all")
 NOISE_CHOICES = ("default", "none")
-OPEN_DURATION_LIMITS_S = (0.3, 30.0)
+OPEN_DURATION_LIMITS_S = arguments.OPEN_DURATION_LIMITS_S
 
 
 def add_parser(verbs) -> None:
@@ -33,15 +33,15 @@ def add_parser(verbs) -> None:
     demo.add_argument("--registration", default="anchor", choices=REGISTRATIONS,
                       help="'anchor': the demo's SLAM has its own origin and the person first looks at the wall "
                            "marker (default); 'shared': the demo's SLAM world frame is the scan's")
-    demo.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
-    demo.add_argument("--demo-seed", type=int, default=None,
+    demo.add_argument("--seed", type=arguments.seed, default=0, help="scene seed (default 0)")
+    demo.add_argument("--demo-seed", type=arguments.seed, default=None,
                       help="seed of the person's motion and the noise (default: --seed)")
     demo.add_argument("--noise", default="default", choices=NOISE_CHOICES,
                       help="sensor and SLAM noise: 'default' or 'none' (default: default)")
     demo.add_argument("--fault", action="append", default=[], choices=FAULT_CHOICES,
                       help="inject an evaluation fault (repeatable): hide-sphere (1 s mid-grasp), drop-frames "
                            "(10 %%), pose-jump (one 2 cm SLAM jump), all")
-    demo.add_argument("--duration", type=float, default=None, metavar="S",
+    demo.add_argument("--duration", type=arguments.float_in(*OPEN_DURATION_LIMITS_S, unit="s"), default=None, metavar="S",
                       help="opening duration [s] (default: seeded in 2-4 s)")
     demo.add_argument("--out", type=Path, required=True, help="demonstration folder to write (replaced if it is one)")
     demo.add_argument("--truth", type=Path, default=None,
@@ -55,14 +55,7 @@ def add_parser(verbs) -> None:
 def _demo(args) -> int:
     from artisg.cli.main import print_json
 
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
     demo_seed = args.seed if args.demo_seed is None else args.demo_seed
-    if demo_seed < 0:
-        raise InputError(f"--demo-seed must be >= 0, got {demo_seed}")
-    lo, hi = OPEN_DURATION_LIMITS_S
-    if args.duration is not None and not lo <= args.duration <= hi:
-        raise InputError(f"--duration must be between {lo} and {hi} s, got {args.duration}")
 
     import numpy as np
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
@@ -21,18 +22,18 @@ def add_parser(verbs) -> None:
     sub.required = True
     g = sub.add_parser("graph", help="scan, build and score seeded scenes (element P/R/F1, query R@1/R@5)")
     g.add_argument("--scenes", nargs="+", default=["kitchen", "pantry", "tabletop"], help="scene families")
-    g.add_argument("--seeds", nargs="+", type=int, default=[0, 1], help="scene seeds (default 0 1)")
+    g.add_argument("--seeds", nargs="+", type=arguments.seed, default=[0, 1], help="scene seeds (default 0 1)")
     g.add_argument("--variants", nargs="+", default=None,
                    help="artisg (label segmenter, top-k), no_topk (random frames), geometric (label-free segmenter), "
                         "human (artisg refined with one demonstration per articulated element; slow) "
                         "(default: artisg no_topk geometric)")
-    g.add_argument("--frames", type=int, default=120, help="frames per scan (default 120)")
+    g.add_argument("--frames", type=arguments.int_in(2, arguments.SCAN_FRAMES_MAX), default=120, help="frames per scan (default 120)")
     g.add_argument("--noise", default="default", help="sensor noise preset: default or none")
-    g.add_argument("--k", type=int, default=5, help="top-k frames per object (default 5)")
+    g.add_argument("--k", type=arguments.int_in(1, arguments.TOP_K_MAX), default=5, help="top-k frames per object (default 5)")
     g.add_argument("--encoder", default="minilm", help="text encoder: minilm or hashing")
-    g.add_argument("--demo-fps", type=float, default=30.0,
+    g.add_argument("--demo-fps", type=arguments.float_in(1, arguments.DEMO_FPS_MAX, unit="Hz"), default=30.0,
                    help="human variant: demonstration camera rate [Hz] (default 30; 15 renders in half the time)")
-    g.add_argument("--demo-open-s", type=float, default=None,
+    g.add_argument("--demo-open-s", type=arguments.float_in(*arguments.OPEN_DURATION_LIMITS_S, unit="s"), default=None,
                    help="human variant: opening duration of each demonstration [s] (default: seeded 2-4 s)")
     g.add_argument("--work-dir", default=None,
                    help="keep scans and demonstrations in this existing folder; demonstrations already there are "
@@ -41,14 +42,14 @@ def add_parser(verbs) -> None:
     add_record_options(g)
     g.set_defaults(run=_graph)
     t = sub.add_parser("tracking", help="demonstrate, track and score seeded articulated elements (paper Table III)")
-    t.add_argument("--n", type=int, default=20, help="demonstrations per joint type and view (default 20)")
-    t.add_argument("--fault-n", type=int, default=10,
+    t.add_argument("--n", type=arguments.int_in(1, arguments.CASES_MAX), default=20, help="demonstrations per joint type and view (default 20)")
+    t.add_argument("--fault-n", type=arguments.int_in(0, arguments.CASES_MAX), default=10,
                    help="of those, per joint type, also demonstrated with all three faults (default 10; 0 = none)")
     t.add_argument("--views", nargs="+", default=["static", "dynamic"], help="static and/or dynamic")
     t.add_argument("--methods", nargs="+", default=["artisg", "surface_flow"], help="artisg and/or surface_flow")
     t.add_argument("--work-dir", metavar="DIR",
                    help="keep the rendered demonstrations here and reuse them on the next run (default: a temp dir)")
-    t.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    t.add_argument("--workers", type=arguments.workers, default=1, help="parallel worker processes (default 1)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
     add_record_options(t)
     t.set_defaults(run=_tracking)
@@ -72,20 +73,10 @@ def _graph(args) -> int:
     # Every argument is checked here: the suite scans for minutes before it would reach a bad one.
     for scene in args.scenes:
         check_scene_name(scene, option="--scenes")
-    if any(s < 0 for s in args.seeds):
-        raise InputError(f"--seeds must be >= 0, got {args.seeds}")
     variants = args.variants or list(DEFAULT_VARIANTS)
     _check_choices("--variants", "variant", variants, list(VARIANTS))
-    if args.frames < 2:
-        raise InputError(f"--frames must be >= 2, got {args.frames}")
     _check_choices("--noise", "noise preset", [args.noise], NOISE_PRESETS)
-    if args.k < 1:
-        raise InputError(f"--k must be >= 1, got {args.k}")
     _check_choices("--encoder", "encoder", [args.encoder], list(ENCODERS))
-    if not 1.0 <= args.demo_fps <= 120.0:
-        raise InputError(f"--demo-fps must be in 1..120 Hz, got {args.demo_fps}")
-    if args.demo_open_s is not None and not 0.0 < args.demo_open_s < float("inf"):
-        raise InputError(f"--demo-open-s must be > 0 s, got {args.demo_open_s}")
     if args.work_dir is not None and not os.path.isdir(args.work_dir):
         raise InputError(f"--work-dir {args.work_dir} is not an existing folder")
     from artisg.cli.run_record import finish_run, open_run
@@ -113,12 +104,8 @@ def _tracking(args) -> int:
 
     _check_choices("--views", "view", args.views, VIEWS)
     _check_choices("--methods", "method", args.methods, METHODS)
-    if args.n < 1:
-        raise InputError(f"--n must be >= 1, got {args.n}")
     if not 0 <= args.fault_n <= args.n:
         raise InputError(f"--fault-n must be in 0..--n ({args.n}), got {args.fault_n}")
-    if args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}")
     from artisg.cli.run_record import finish_run, open_run
     from artisg.recording.eval import record_tracking_eval
 

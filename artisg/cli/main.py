@@ -152,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             try:
                 code = _run(argv, debug)
-            except SystemExit as exc:  # --help, --version, a usage error: what they printed must reach stdout
+            except SystemExit:  # --help, --version, a usage error: what they printed must reach stdout
                 code = _flush_stdout(None)
                 if code is not None:
                     raise SystemExit(code) from None

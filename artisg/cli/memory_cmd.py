@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError, MemoryFileError
+from artisg.errors import MemoryFileError
 
 # Mirrors of artisg.sim.memory_builder / demonstrator constants, so that building the parser imports no renderer.
 DEFAULT_FRAMES = 160
 DEFAULT_DEMO_FPS = 30.0
-MAX_DEMO_FPS = 120.0
 REGISTRATIONS = ("shared", "anchor")
 
 
@@ -21,15 +21,15 @@ def add_parser(verbs) -> None:
                     "once with the tracked gripper, track the demonstrations, estimate their joints and refine "
                     "the graph with them (docs/refine.md); write the memory file.")
     p.add_argument("scene", help="a built-in scene name (see 'artisg scene list') or a user MJCF file")
-    p.add_argument("--seed", type=int, default=0, help="scene, scan and demonstration seed (default 0)")
-    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help=f"scan frames (default {DEFAULT_FRAMES})")
+    p.add_argument("--seed", type=arguments.seed, default=0, help="scene, scan and demonstration seed (default 0)")
+    p.add_argument("--frames", type=arguments.int_in(2, arguments.SCAN_FRAMES_MAX), default=DEFAULT_FRAMES, help=f"scan frames (default {DEFAULT_FRAMES})")
     p.add_argument("--elements", nargs="+", default=["articulated"], metavar="SEL",
                    help="which elements to demonstrate: 'articulated' or 'all' (every element that opens; the "
                         "default), or element ids / labels / object ids / object labels")
     p.add_argument("--out", type=Path, required=True, help="memory file (.npz) to write; written atomically")
     p.add_argument("--work-dir", type=Path, default=None,
                    help="keep the scan and demonstration folders here (default: a temporary folder, removed)")
-    p.add_argument("--demo-fps", type=float, default=DEFAULT_DEMO_FPS,
+    p.add_argument("--demo-fps", type=arguments.float_in(1, arguments.DEMO_FPS_MAX, unit="Hz"), default=DEFAULT_DEMO_FPS,
                    help=f"demonstration camera rate [Hz] (default {DEFAULT_DEMO_FPS:g}; lower renders faster)")
     p.add_argument("--registration", choices=REGISTRATIONS, default="shared",
                    help="'shared': demos in the scan's SLAM frame; 'anchor': registered by the wall marker")
@@ -42,12 +42,6 @@ def add_parser(verbs) -> None:
 def _memory(args) -> int:
     from artisg.cli.main import print_json
 
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
-    if args.frames < 2:
-        raise InputError(f"--frames must be >= 2, got {args.frames}")
-    if not 1.0 <= args.demo_fps <= MAX_DEMO_FPS:
-        raise InputError(f"--demo-fps must be in 1..{MAX_DEMO_FPS:g} Hz, got {args.demo_fps}")
 
     from artisg.atomic import check_output
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError, UnknownTargetError
 
@@ -21,7 +22,7 @@ def add_parser(verbs) -> None:
                     "demonstrated path, validate it, execute it in MuJoCo and report whether the joint opened.")
     p.add_argument("target", help='what to open, e.g. "microwave", "open the fridge", "the left cabinet door"')
     p.add_argument("--scene", default=DEFAULT_SCENE, help=f"built-in scene to act in (default {DEFAULT_SCENE})")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0); also seeds the planner")
+    p.add_argument("--seed", type=arguments.seed, default=0, help="scene seed (default 0); also seeds the planner")
     p.add_argument("--graph", type=Path, default=None,
                    help="the memory file of that scene (artisg memory); default: build one (cached, see --rebuild)")
     p.add_argument("--method", choices=METHODS, default="memory",
@@ -43,8 +44,6 @@ def memory_cache_dir() -> Path:
 def _open(args) -> int:
     from artisg.cli.main import EXIT_OK, EXIT_TASK_FAILED, print_json
 
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
     if not args.target.strip():
         raise InputError("the target is empty; name what to open, e.g. \"microwave\"")
     from artisg.cli.query_cmd import check_target

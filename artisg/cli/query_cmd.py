@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from artisg.cli import arguments
 from artisg.errors import InputError, UnknownTargetError
 
 DEFAULT_TOP = 5
@@ -13,7 +14,7 @@ def add_parser(verbs) -> None:
     q = verbs.add_parser("query", help="find the nodes of a memory file that match a text, best first")
     q.add_argument("file", help="memory file (.npz) whose nodes have features (see docs/features.md)")
     q.add_argument("text", help='the query, e.g. "the handle of the fridge" or "open the microwave"')
-    q.add_argument("--top", type=int, default=DEFAULT_TOP, help=f"how many results (default {DEFAULT_TOP})")
+    q.add_argument("--top", type=arguments.int_in(1, arguments.TOP_MAX), default=DEFAULT_TOP, help=f"how many results (default {DEFAULT_TOP})")
     q.add_argument("--encoder", choices=sorted(ENCODERS), default=None,
                    help="text encoder; must be the one that embedded the graph (default: the graph's)")
     q.add_argument("--json", action="store_true", help="print one JSON document")

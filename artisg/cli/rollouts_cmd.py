@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
@@ -12,10 +13,10 @@ def add_parser(verbs) -> None:
     p = verbs.add_parser("rollouts", help="success rates of memory vs static inference vs pull on randomised scenes",
                          description="Build N seeded single-object cases (the paper's deceptive ones included), "
                                      "demonstrate each once, and let every method open it on the simulated Franka.")
-    p.add_argument("--n", type=int, default=100, help="number of cases (default 100)")
+    p.add_argument("--n", type=arguments.int_in(1, arguments.CASES_MAX), default=100, help="number of cases (default 100)")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated: memory,static,pull (default all)")
-    p.add_argument("--seed", type=int, default=0, help="fixes the case set (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--seed", type=arguments.seed, default=0, help="fixes the case set (default 0)")
+    p.add_argument("--workers", type=arguments.workers, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(p)
     p.set_defaults(run=_rollouts)
@@ -28,12 +29,6 @@ def _rollouts(args) -> int:
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise InputError(f"--methods: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(METHODS)}")
-    if args.n < 1:
-        raise InputError(f"--n must be >= 1, got {args.n}")
-    if args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}")
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
     from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.rollouts import rollouts_table, run_rollouts
     from artisg.recording.rollouts import record_rollouts

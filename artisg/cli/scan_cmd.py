@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.cli.run_record import add_record_options
-from artisg.errors import InputError
 
 # The scan's random streams are drawn from (SCAN_RNG_TAG, seed): the same --seed gives the same scene and scan,
 # and the scan's draws are not the scene's.
@@ -13,7 +13,7 @@ SCAN_RNG_TAG = 0x5CA7
 # Mirrors of artisg.sim.scanner / sensor_noise constants, so that building the parser imports no renderer
 # (tests/test_sim_scanner.py checks they agree).
 DEFAULT_FRAMES = 160
-MAX_FRAMES = 20000
+MAX_FRAMES = arguments.SCAN_FRAMES_MAX
 NOISE_CHOICES = ("default", "none")
 
 
@@ -22,8 +22,8 @@ def add_parser(verbs) -> None:
                             description="Walk a simulated person with a head-mounted 640x480 RGB-D camera through "
                                         "SCENE and write a scan folder (format: docs/scan_format.md).")
     scan.add_argument("scene", help="a built-in scene name (see 'artisg scene list') or a user MJCF file")
-    scan.add_argument("--seed", type=int, default=0, help="scene and scan seed (default 0)")
-    scan.add_argument("--frames", type=int, default=DEFAULT_FRAMES,
+    scan.add_argument("--seed", type=arguments.seed, default=0, help="scene and scan seed (default 0)")
+    scan.add_argument("--frames", type=arguments.int_in(1, MAX_FRAMES), default=DEFAULT_FRAMES,
                       help=f"number of frames, 1..{MAX_FRAMES} (default {DEFAULT_FRAMES})")
     scan.add_argument("--noise", default="default", choices=NOISE_CHOICES,
                       help="sensor and pose noise: 'default' (consumer RGB-D camera + SLAM) or 'none' (default: "
@@ -42,10 +42,6 @@ def add_parser(verbs) -> None:
 def _scan(args) -> int:
     from artisg.cli.main import print_json
 
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
-    if not 1 <= args.frames <= MAX_FRAMES:
-        raise InputError(f"--frames must be between 1 and {MAX_FRAMES}, got {args.frames}")
 
     import numpy as np
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from artisg.cli import arguments
 from artisg.errors import InputError, SceneError
 
 MAX_IMAGE_SIDE_PX = 4096
@@ -20,10 +21,10 @@ def add_parser(verbs) -> None:
 
     render = sub.add_parser("render", help="render a picture of a scene from its overview camera")
     render.add_argument("scene", help="a built-in scene name (see 'artisg scene list') or a user MJCF file")
-    render.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    render.add_argument("--seed", type=arguments.seed, default=0, help="scene seed (default 0)")
     render.add_argument("--out", type=Path, default=None, help="PNG to write (default logs/<scene>-seed<N>.png)")
-    render.add_argument("--width", type=int, default=1280, help="image width [px] (default 1280)")
-    render.add_argument("--height", type=int, default=960, help="image height [px] (default 960)")
+    render.add_argument("--width", type=arguments.int_in(16, MAX_IMAGE_SIDE_PX), default=1280, help="image width [px] (default 1280)")
+    render.add_argument("--height", type=arguments.int_in(16, MAX_IMAGE_SIDE_PX), default=960, help="image height [px] (default 960)")
     render.add_argument("--camera", default="overview", help="camera name in the scene (default overview)")
     render.add_argument("--json", action="store_true", help="print one JSON document")
     render.set_defaults(run=_render)
@@ -59,12 +60,6 @@ def _list(args) -> int:
 def _render(args) -> int:
     from artisg.cli.main import print_json
 
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
-    for name in ("width", "height"):
-        value = getattr(args, name)
-        if not 16 <= value <= MAX_IMAGE_SIDE_PX:
-            raise InputError(f"--{name} must be between 16 and {MAX_IMAGE_SIDE_PX} px, got {value}")
     out = args.out
     if out is None:
         out = Path("logs") / f"{Path(args.scene).stem}-seed{args.seed}.png"
