@@ -20,7 +20,7 @@ from artisg.articulation.synthetic import (
     revolute_track,
 )
 
-COMMAND = "/work/venv/bin/python bench/bench_estimation.py"
+COMMAND = "python bench/bench_estimation.py"
 DEFAULT_DATA = "/work/shared/data/real-tracks"
 TIMING_POSES = 300
 SWEEP = [(0.45, 90, (0, 0, 1)), (0.30, 75, (0.3, 0.2, 1)), (0.65, 60, (1, 0, 0)), (0.25, 120, None),

@@ -15,7 +15,7 @@ import numpy as np
 import artisg  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import cv2
 
-RERUN = "/work/venv/bin/python bench/bench_track_demo.py DEMO_DIR [DEMO_DIR ...] (e.g. logs/eval-tracking/dynamic_faults/*[0-9])"
+RERUN = "python bench/bench_track_demo.py DEMO_DIR [DEMO_DIR ...] (e.g. logs/eval-tracking/dynamic_faults/*[0-9])"
 
 
 def main(argv=None) -> int:

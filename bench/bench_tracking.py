@@ -13,7 +13,7 @@ import numpy as np
 import artisg  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import cv2
 
-RERUN = "/work/venv/bin/python bench/bench_tracking.py --frames 60 --repeats 3"
+RERUN = "python bench/bench_tracking.py --frames 60 --repeats 3"
 TARGET_FPS = 200.0
 
 

@@ -1,10 +1,10 @@
 """CLI fuzz corpus (issue 18): seeded broken inputs for the artisg commands, each run in a subprocess and judged
 by the command line's error contract (docs/cli.md). What it covers and how to run it: docs/fuzzing.md.
 
-    /work/venv/bin/python bench/fuzz_cli.py                        # the whole corpus (560 cases)
-    /work/venv/bin/python bench/fuzz_cli.py --category track --cases 120 --seed 3
-    /work/venv/bin/python bench/fuzz_cli.py --only memory-0042     # one case again (same --seed/--cases/--category)
-    /work/venv/bin/python bench/fuzz_cli.py --list                 # the cases, without running them
+    python bench/fuzz_cli.py                        # the whole corpus (560 cases)
+    python bench/fuzz_cli.py --category track --cases 120 --seed 3
+    python bench/fuzz_cli.py --only memory-0042     # one case again (same --seed/--cases/--category)
+    python bench/fuzz_cli.py --list                 # the cases, without running them
 
 A case passes when: no 'Traceback' (nor 'Exception ignored', nor MemoryError) on stderr; the exit code is 0, 1
 or 2 (129/130/143 for signals, 141 where stdout is a closed pipe); with exit 2 stderr is exactly one line that
@@ -45,7 +45,7 @@ from typing import Callable
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-COMMAND = "/work/venv/bin/python bench/fuzz_cli.py"
+COMMAND = "python bench/fuzz_cli.py"
 DEFAULT_SEED = 0
 DEFAULT_CASES = 560
 DEFAULT_TIMEOUT_S = 60.0
