@@ -57,7 +57,8 @@ MAX_STDERR_BYTES = 10_000
 OK_EXITS = frozenset({0, 1, 2})
 SIGNAL_EXITS = frozenset({129, 130, 143})
 PIPE_EXIT = 141  # 128 + SIGPIPE: accepted where stdout is a closed pipe
-DEFAULT_REAL_TRACKS = Path("/work/shared/data/real-tracks")
+# The real tracks lie in shared/ beside the checkout (as in CI), as tests/test_real_tracks.py finds them.
+DEFAULT_REAL_TRACKS = Path(os.environ.get("ARTISG_REAL_TRACKS", REPO.parent / "shared" / "data" / "real-tracks"))
 EXAMPLE_SCENE = REPO / "artisg" / "sim" / "data" / "example_cabinet.xml"
 BOMB_BYTES = 3_900_000_000  # a zip member that inflates to 3.9 GB (zip32 sizes; beyond the 4 GiB limit with Python)
 NUL_LINE_BYTES = 5_000_000
