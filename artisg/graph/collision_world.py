@@ -26,6 +26,8 @@ FLOOR_Z_M = 0.0
 # Samples along a ray are this many voxels apart: a ray can skip the corner of a voxel it grazes, but the
 # many overlapping rays of a scan fill such gaps, and halving it doubles the carving time.
 RAY_STEP_VOXELS = 1.0
+# Rays carved together: enough to amortise numpy's per-call cost, few enough that similar lengths share a chunk.
+RAYS_PER_CHUNK = 512
 # Bounds a grid may have: 512^3 voxels is 128 MiB of uint8 states plus 512 MiB of float32 distances.
 MAX_VOXELS = 512**3
 MAX_SIDE_VOXELS = 4096
@@ -375,7 +377,7 @@ def _grid_bounds(rays_cam, depths, poses, params: CollisionWorldParams) -> tuple
     # Snap z so that the floor lies on a voxel face, x and y onto the voxel lattice through the world origin.
     origin = np.floor(lo / vs) * vs
     origin[2] = FLOOR_Z_M + math.floor((lo[2] - FLOOR_Z_M) / vs) * vs
-    shape = np.maximum(np.ceil((hi - origin) / vs - 1e-9).astype(np.int64), MIN_SIDE_VOXELS)
+    shape = np.maximum(np.floor((hi - origin) / vs).astype(np.int64) + 1, MIN_SIDE_VOXELS)  # hi lies inside
     if shape.prod() > MAX_VOXELS or shape.max() > MAX_SIDE_VOXELS:
         raise InputError(f"the scan spans {np.round(hi - lo, 2).tolist()} m: {shape.tolist()} voxels of {vs} m, more "
                          f"than {MAX_VOXELS} (or {MAX_SIDE_VOXELS} a side); use larger voxels or a smaller max_range_m")
@@ -390,7 +392,6 @@ def _carve(rays_cam, depths, poses, origin, shape, params: CollisionWorldParams)
     free = np.zeros(n, bool)
     hits = []
     unit = (rays_cam / np.linalg.norm(rays_cam, axis=1, keepdims=True)).astype(np.float32)
-    step = np.float32(RAY_STEP_VOXELS)
     for depth, T in zip(depths, poses):
         hit, carve = _ray_ends(rays_cam, depth, params)
         # Hits: the voxel of each reading.
@@ -404,13 +405,9 @@ def _carve(rays_cam, depths, poses, origin, shape, params: CollisionWorldParams)
         length = (carve[go] / vs).astype(np.float32)  # [voxels]
         dirs = (unit[go] @ R.T.astype(np.float32))  # (m, 3) world
         start = ((t - origin) / vs).astype(np.float32)
-        # Samples past a ray's end collapse onto it, so that its last voxel is always carved.
-        k = np.minimum(np.arange(0, float(length.max()) + step, step, dtype=np.float32)[None, :], length[:, None])
-        idx = np.zeros(k.shape, np.int64)
-        for axis in range(3):
-            coord = start[axis] + dirs[:, axis, None] * k
-            idx += coord.astype(np.int64) * strides[axis]  # coordinates are >= 0 inside the grid: truncation floors
-        free[idx.reshape(-1)] = True
+        order = np.argsort(length)  # chunks of similar length waste few samples past their rays' ends
+        for chunk in np.array_split(order, max(1, len(order) // RAYS_PER_CHUNK)):
+            free[_sample_indices(start, dirs[chunk], length[chunk], strides)] = True
     counts = np.bincount(np.concatenate(hits), minlength=n)
     states = np.where(free, np.uint8(VoxelState.FREE), np.uint8(VoxelState.UNKNOWN))
     states[counts >= params.min_hits] = VoxelState.OCCUPIED
@@ -419,6 +416,22 @@ def _carve(rays_cam, depths, poses, origin, shape, params: CollisionWorldParams)
         below = int(round((FLOOR_Z_M - origin[2]) / vs))  # the floor lies on this voxel face
         states[:, :, :max(below, 0)] = VoxelState.OCCUPIED
     return states
+
+
+def _sample_indices(start: np.ndarray, dirs: np.ndarray, length: np.ndarray, strides: np.ndarray) -> np.ndarray:
+    """Flat voxel indices (m * S,) int32 of samples every RAY_STEP_VOXELS along m rays from `start` (3,) along unit
+    `dirs` (m, 3) for `length` (m,) [voxels]; samples past a ray's end collapse onto it, so that its last voxel
+    is always carved. int32 halves the memory traffic (MAX_VOXELS < 2^31); coordinates are >= 0 inside the
+    grid, so truncation floors."""
+    k = np.minimum(np.arange(0, float(length.max()) + RAY_STEP_VOXELS, RAY_STEP_VOXELS, dtype=np.float32)[None, :],
+                   length[:, None])
+    idx = np.zeros(k.shape, np.int32)
+    for axis in range(3):
+        coord = (start[axis] + dirs[:, axis, None] * k).astype(np.int32)
+        if strides[axis] != 1:
+            coord *= np.int32(strides[axis])
+        idx += coord
+    return idx.reshape(-1)
 
 
 # ----------------------------------------------------------------------------------------- validation
