@@ -147,7 +147,9 @@ def test_worlds_are_read_only(world):
 
 def test_round_trip_through_arrays(world):
     for with_sdf in (True, False):
-        back = CollisionWorld.from_arrays(world.to_arrays(with_sdf=with_sdf))
+        arrays = world.to_arrays(with_sdf=with_sdf)
+        back = CollisionWorld.from_arrays(arrays)
+        assert arrays["state"].flags.writeable  # the caller's arrays are left as they were
         assert np.array_equal(back.state_grid, world.state_grid) and np.array_equal(back.sdf_m, world.sdf_m)
         assert np.array_equal(back.origin_m, world.origin_m) and back.voxel_size_m == world.voxel_size_m
         assert back.unknown_is_occupied == world.unknown_is_occupied
@@ -256,3 +258,29 @@ def test_surfaces_that_are_no_object_are_obstacles_in_a_rendered_scan(tabletop_s
     assert share >= MIN_NON_OBJECT_OBSTACLE_SHARE
     fractions = world.fractions()
     assert fractions["free"] > 0.2 and fractions["occupied"] > 0.01
+
+
+def test_signed_distance_against_two_exact_transforms():
+    """Outside: exactly scipy's EDT to the obstacle voxels; inside: within a voxel of the EDT to free space."""
+    from scipy import ndimage
+
+    from artisg.graph.collision_world import signed_distance
+
+    obstacle = np.random.default_rng(0).random((30, 25, 20)) < 0.05
+    obstacle = ndimage.binary_dilation(obstacle, iterations=2)
+    sdf = signed_distance(obstacle, VOXEL_M)
+    outside = ndimage.distance_transform_edt(~obstacle) * VOXEL_M - VOXEL_M / 2
+    inside = -(ndimage.distance_transform_edt(obstacle) * VOXEL_M - VOXEL_M / 2)
+    assert np.allclose(sdf[~obstacle], outside[~obstacle], atol=1e-6)
+    assert np.all(np.abs(sdf[obstacle] - inside[obstacle]) <= VOXEL_M + 1e-6)
+    assert np.all(sdf[obstacle] < 0) and np.all(sdf[~obstacle] > 0)
+
+
+def test_the_build_is_deterministic_and_queries_take_empty_input(box_scan, world):
+    again = build_collision_world(box_scan, PARAMS)
+    assert np.array_equal(again.state_grid, world.state_grid) and np.array_equal(again.sdf_m, world.sdf_m)
+    empty = np.zeros((0, 3))
+    assert world.distance(empty).shape == (0,) and world.gradient(empty).shape == (0, 3)
+    assert world.state(empty).shape == (0,)
+    with pytest.raises(InputError, match="shape"):
+        world.distance(np.zeros((4, 2)))

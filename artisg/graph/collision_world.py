@@ -126,8 +126,9 @@ class CollisionWorld:
     @classmethod
     def from_states(cls, origin_m: np.ndarray, voxel_size_m: float, state_grid: np.ndarray,
                     unknown_is_occupied: bool = True) -> "CollisionWorld":
-        """A world from its state grid (nx, ny, nz) uint8; the distance field is computed here."""
-        state_grid = np.ascontiguousarray(state_grid, dtype=np.uint8)
+        """A world from its state grid (nx, ny, nz) uint8 (copied: the world's arrays are read-only); the distance
+        field is computed here."""
+        state_grid = np.array(state_grid, dtype=np.uint8, order="C")
         sdf = signed_distance(obstacle_mask(state_grid, unknown_is_occupied), float(voxel_size_m))
         return cls(np.array(origin_m, dtype=np.float64), float(voxel_size_m), state_grid, sdf,
                    bool(unknown_is_occupied))
