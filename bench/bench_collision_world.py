@@ -81,8 +81,7 @@ def main(argv=None) -> int:
 
     verdict = "within" if median <= BUDGET_S else "OVER"
     print(f"build time: median {median:.2f} s of {args.repeats} ({', '.join(f'{t:.2f}' for t in times)}); "
-          f"{verdict} the {BUDGET_S:.0f} s budget; CPU time median {statistics.median(cpu):.2f} s "
-          "(wall above it: other processes shared the cores)")
+          f"{verdict} the {BUDGET_S:.0f} s budget; CPU time median {statistics.median(cpu):.2f} s")
     print(f"memory: peak {peak / 2**20:.0f} MiB during the build; the world holds "
           f"{world.state_grid.nbytes / 2**20:.1f} MiB states + {world.sdf_m.nbytes / 2**20:.1f} MiB distances; "
           f"to_arrays {sum(a.nbytes for a in arrays.values()) / 2**20:.1f} MiB")
