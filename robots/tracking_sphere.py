@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import reprlib
 import stat
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import cv2
 import numpy as np
 
 from artisg.errors import RobotModelError
+from artisg.strict_json import JSONRefused, brief, loads_strict
 from robots.corner_refinement import refine_corners
 
 FaceKind = Literal["square", "triangle"]
@@ -39,8 +39,10 @@ DEFAULT_LAYOUT_PATH = Path(__file__).with_name("data") / "umi_sphere_layout.json
 NORMAL_NORM_TOL = 1e-3
 # The layout file is ~6 kB for 26 markers; even a 1000-marker dictionary's layout stays under 1 MiB.
 MAX_LAYOUT_BYTES = 4 * 2**20
-# int() of a long digit string is quadratic and refused past 4300 digits; no layout field needs more than a few.
+# No layout field needs an integer of more than a few digits (int() of a long digit string is quadratic).
 MAX_JSON_INT_DIGITS = 1000
+# A layout nests 4 levels deep; deeper is no layout, and only exhausts the stack.
+MAX_JSON_DEPTH = 32
 # A hand-held tracking object fits in a 1 m ball about its origin; larger coordinates mean mm or another frame [m].
 MAX_CORNER_COORD_M = 1.0
 # No printed ArUco marker is under 1 mm a side; shorter edges are coincident corners [m].
@@ -53,8 +55,6 @@ MAX_NORMAL_TILT_DEG = 10.0
 MAX_MARKER_FLATNESS = 0.1
 # The free-text "frame" note of a layout file [characters].
 MAX_NOTE_CHARS = 200
-# Message excerpts of a bad value [characters].
-_BRIEF_CHARS = 80
 _LAYOUT_KEYS: tuple[str, ...] = ("format", "version", "frame", "units", "dictionary", "corner_order", "markers")
 _OPTIONAL_LAYOUT_KEYS: tuple[str, ...] = ("frame",)
 _MARKER_KEYS: tuple[str, ...] = ("id", "corners", "normal")
@@ -77,21 +77,6 @@ class MarkerLayoutError(RobotModelError):
 ARUCO_DICTIONARIES: tuple[str, ...] = tuple(
     sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_") and isinstance(getattr(cv2.aruco, n), int))
 )
-
-
-def brief(value) -> str:
-    """A short, safe description of any value for a one-line message (no huge or deeply nested repr)."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
-        return f"an integer of {value.bit_length()} bits"
-    try:
-        text = reprlib.repr(value)  # depth- and length-limited
-    except Exception:  # e.g. a huge integer inside a list: repr refuses past 4300 digits
-        text = f"a {type(value).__name__}"
-    if len(text) <= _BRIEF_CHARS:
-        return text
-    if isinstance(value, (list, dict)):
-        return f"a {type(value).__name__} of {len(value)} items"
-    return text[: _BRIEF_CHARS - 3] + "..."
 
 
 def aruco_dictionary(name: str):
@@ -369,11 +354,11 @@ def load_layout(path: str | Path = DEFAULT_LAYOUT_PATH) -> MarkerLayout:
         path = Path(path)
     except TypeError:
         raise MarkerLayoutError(brief(path), "a layout path must be a str or os.PathLike") from None
-    return _layout_from_doc(path, _parse_json(path, _read_text(path)))
+    return _layout_from_doc(path, _parse_json(path, _read_bytes(path)))
 
 
-def _read_text(path: Path) -> str:
-    """The file's text: a regular file (after symlinks) of at most MAX_LAYOUT_BYTES, UTF-8."""
+def _read_bytes(path: Path) -> bytes:
+    """The file's bytes: a regular file (after symlinks) of at most MAX_LAYOUT_BYTES."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # O_NONBLOCK: a FIFO must not hang the open
     except FileNotFoundError:
@@ -394,37 +379,16 @@ def _read_text(path: Path) -> str:
         os.close(fd)
     if len(raw) > MAX_LAYOUT_BYTES:
         raise MarkerLayoutError(path, f"file is over {MAX_LAYOUT_BYTES} bytes, the most a layout has")
+    return raw
+
+
+def _parse_json(path: Path, raw: bytes):
+    """Strict JSON (artisg.strict_json): not UTF-8, duplicate keys, NaN/Infinity, long integers, deep nesting refused."""
     try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise MarkerLayoutError(path, f"not UTF-8 text ({e.reason} at byte {e.start})") from None
-
-
-def _parse_json(path: Path, text: str):
-    """Strict JSON: duplicate keys, NaN/Infinity and integers over MAX_JSON_INT_DIGITS digits are refused."""
-
-    def pairs(items):
-        obj = {}
-        for key, value in items:
-            if key in obj:
-                raise MarkerLayoutError(path, f"duplicate key {brief(key)} in one JSON object")
-            obj[key] = value
-        return obj
-
-    def constant(name):
-        raise MarkerLayoutError(path, f"{name} is not allowed; layout numbers must be finite")
-
-    def integer(digits):
-        if len(digits) > MAX_JSON_INT_DIGITS:
-            raise MarkerLayoutError(path, f"an integer of {len(digits)} digits; at most {MAX_JSON_INT_DIGITS}")
-        return int(digits)
-
-    try:
-        return json.loads(text, object_pairs_hook=pairs, parse_constant=constant, parse_int=integer)
-    except json.JSONDecodeError as e:
-        raise MarkerLayoutError(path, f"cannot parse JSON ({e})") from None
-    except RecursionError:
-        raise MarkerLayoutError(path, "JSON nested too deeply; a layout is 4 levels deep") from None
+        return loads_strict(raw, max_depth=MAX_JSON_DEPTH, max_int_digits=MAX_JSON_INT_DIGITS,
+                            allow_lone_surrogates=True)
+    except JSONRefused as e:
+        raise MarkerLayoutError(path, str(e)) from None
 
 
 def _check_keys(path, where: str, obj, allowed: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:

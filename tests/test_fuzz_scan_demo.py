@@ -273,8 +273,8 @@ def test_demo_files_outside_the_folder_and_hostile_layouts_are_demo_errors(base,
     with pytest.raises(DemoError, match="sphere_layout.json: resolves to .* outside the folder"):
         load_demo(root)
     layout.unlink()
-    for text, match in (("[" * 100_000 + "]" * 100_000, "nested more than"),
-                        (good.replace('"units"', '"x": ' + "[" * 900 + "]" * 900 + ', "units"'), "nested more than"),
+    for text, match in (("[" * 100_000 + "]" * 100_000, "nested deeper than"),
+                        (good.replace('"units"', '"x": ' + "[" * 900 + "]" * 900 + ', "units"'), "nested deeper than"),
                         (json.dumps({**layout_to_dict(generate_layout()), "markers": [
                             {"id": 0, "corners": [[10**400, 0, 0]] * 4, "normal": [0, 0, 1]}]}), "corners/normal")):
         layout.write_text(text)

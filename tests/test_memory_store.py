@@ -100,7 +100,7 @@ BAD_STRUCTURES = {
     "edge to missing element": (lambda s: s["edges"].append({"element": "ghost", "object": "cabinet_0"}), "missing element"),
     "element without edge": (lambda s: s["edges"].pop(1), "has no edge"),
     "two parents": (lambda s: s["edges"].append({"element": "cabinet_0/handle_0", "object": "microwave_0"}), "more than one edge"),
-    "NaN axis": (_set(["elements", 0, "articulation", "axis_point"], [float("nan"), 0, 0]), "holds NaN"),
+    "NaN axis": (_set(["elements", 0, "articulation", "axis_point"], [float("nan"), 0, 0]), "NaN is not allowed"),
     "zero direction": (_set(["elements", 0, "articulation", "axis_direction"], [0, 0, 0]), "zero length"),
     "bad joint type": (_set(["elements", 1, "articulation", "type"], "screw"), "'screw' is not one of"),
     "missing array": (_set(["objects", 0, "points"], "nope"), "array 'nope' is missing"),
@@ -332,15 +332,15 @@ BAD_JSON_VALUES = {
     "meta a list": (_set(["meta"], [1, 2]), "meta must be a JSON object"),
 }
 BAD_JSON_TEXT = {
-    "NaN": (_text_sub('"range": 1.2', '"range": NaN'), "holds NaN: only finite numbers"),
-    "Infinity": (_text_sub('"range": 1.2', '"range": -Infinity'), "holds -Infinity"),
+    "NaN": (_text_sub('"range": 1.2', '"range": NaN'), "NaN is not allowed; numbers must be finite"),
+    "Infinity": (_text_sub('"range": 1.2', '"range": -Infinity'), "-Infinity is not allowed"),
     "1e400": (_text_sub('"range": 1.2', '"range": 1e400'), "beyond a 64-bit float"),
     "huge integer": (_text_sub('"n_demonstrations": 1', '"n_demonstrations": 1' + "0" * 30),
                      "integers are allowed up to"),
     "integer past Python's digit limit": (_text_sub('"n_demonstrations": 1', '"n_demonstrations": 1' + "0" * 5000),
-                                          "not valid JSON"),
-    "100k-deep nesting": (_text_sub('"seed": 0', '"seed": ' + "[" * 100_000 + "]" * 100_000), "nests deeper than"),
-    "meta nested 100 deep": (_text_sub('"seed": 0', '"seed": ' + "[" * 100 + "]" * 100), "nests deeper than"),
+                                          "integers are allowed up to"),
+    "100k-deep nesting": (_text_sub('"seed": 0', '"seed": ' + "[" * 100_000 + "]" * 100_000), "nested deeper than"),
+    "meta nested 100 deep": (_text_sub('"seed": 0', '"seed": ' + "[" * 100 + "]" * 100), "nested deeper than"),
     "lone surrogate": (_text_sub('"label": "cabinet"', '"label": "\\ud800"'), "not valid Unicode"),
     "not UTF-8": (lambda text: text, "not UTF-8"),  # replaced below: bytes that are not UTF-8
 }

@@ -195,10 +195,10 @@ WRONG_TYPES = {  # scan.json change -> what the error says; each crashed or was 
 }
 
 RAW_JSON = {  # scan.json text edits json.dumps cannot make
-    "deep nesting": (lambda text: text.replace('"note": "test"', f'"note": {_deep(100_000)}'), "nested more than"),
+    "deep nesting": (lambda text: text.replace('"note": "test"', f'"note": {_deep(100_000)}'), "nested deeper than"),
     "nesting under the recursion limit": (lambda text: text.replace('"note": "test"', f'"note": {_deep(900)}'),
-                                          "nested more than"),
-    "5000-digit integer": (lambda text: text.replace('"version": 1', '"version": ' + "9" * 5000), "not valid JSON"),
+                                          "nested deeper than"),
+    "5000-digit integer": (lambda text: text.replace('"version": 1', '"version": ' + "9" * 5000), "an integer of 5000 digits"),
     "NaN width": (lambda text: text.replace('"width": 64', '"width": NaN'), "intrinsics.width"),
     "Infinity t": (lambda text: text.replace('"t": 0.0', '"t": -Infinity'), "frame 0: t must be"),
     "not UTF-8": (lambda text: text.replace('"test"', '"\xff"'), "not valid JSON"),

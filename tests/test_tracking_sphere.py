@@ -286,9 +286,9 @@ def test_aruco_dictionary_refuses_non_strings_and_lists_the_valid_names(tmp_path
 
 
 def test_deeply_nested_json_is_refused(tmp_path):
-    with pytest.raises(MarkerLayoutError, match="nested too deeply"):
+    with pytest.raises(MarkerLayoutError, match="nested deeper than"):
         load_layout(_write(tmp_path, "[" * 100_000 + "]" * 100_000))
-    with pytest.raises(MarkerLayoutError, match="nested too deeply"):
+    with pytest.raises(MarkerLayoutError, match="nested deeper than"):
         load_layout(_write(tmp_path, SHIPPED_TEXT.replace('"units"', '"x": ' + "[" * 50_000 + "]" * 50_000 + ', "units"')))
 
 

@@ -100,14 +100,14 @@ def test_anchor_pose_must_be_a_4x4_matrix_of_bounded_numbers(tmp_path, value):
     (O0 + ["joints"], {"name": "door_hinge"}, "'joints' must be a list, got a JSON object"),
     (O0 + ["elements"], "handle", "'elements' must be a list, got a string"),
     (J0 + ["name"], ["door_hinge"], r"joints\[0\]: name must be a non-empty string"),
-    (E0 + ["label"], ["handle"], r"elements\[0\]: label a JSON array .* not allowed"),
-    (E0 + ["label"], {"handle": 1}, r"elements\[0\]: label a JSON object .* not allowed"),
+    (E0 + ["label"], ["handle"], r"elements\[0\]: label \['handle'\] not allowed"),
+    (E0 + ["label"], {"handle": 1}, r"elements\[0\]: label \{'handle': 1\} not allowed"),
     (E0 + ["geoms"], "door_handle_bar", "'geoms' must be a non-empty list of geom names"),
     (E0 + ["geoms"], [None], "geom name must be a non-empty string"),
     (E0 + ["geoms"], [["door_handle_bar"]], "geom name must be a non-empty string"),
     (E0 + ["visible"], 1, "'visible' must be true or false"),
     (E0 + ["visible"], "true", "'visible' must be true or false"),
-    (E0 + ["joint"], ["door_hinge"], "joint a JSON array .* is not one of the object's joints"),
+    (E0 + ["joint"], ["door_hinge"], r"joint \['door_hinge'\] is not one of the object's joints"),
     (E0 + ["joint"], 0, "joint 0 is not one of the object's joints"),
     (E0 + ["detail"], 7, "detail must be a non-empty string"),
     (["version"], True, "unsupported version True"),
@@ -138,13 +138,13 @@ def test_deep_nesting_is_refused(tmp_path, depth):
 
 def test_an_integer_of_thousands_of_digits_is_refused(tmp_path):
     # json.loads raised ValueError (Python's integer string limit), not JSONDecodeError.
-    _refused(_scene(tmp_path, '{"objects": [1' + "0" * 5000 + "]}"), "a number with thousands of digits")
+    _refused(_scene(tmp_path, '{"objects": [1' + "0" * 5000 + "]}"), "an integer of 5001 digits")
 
 
 def test_a_key_given_twice_is_refused(tmp_path):
     # JSON keeps the last one silently: the first "objects" was lost.
     text = json.dumps(_example_doc())[:-1] + ', "objects": []}'
-    _refused(_scene(tmp_path, text), "key 'objects' given twice in one JSON object")
+    _refused(_scene(tmp_path, text), "duplicate key 'objects' in one JSON object")
 
 
 def test_binary_and_oversized_sidecars_are_refused(tmp_path, monkeypatch):

@@ -10,6 +10,7 @@ import numpy as np
 from artisg.articulation.estimator import MAX_COORDINATE, MIN_TRACK_EXTENT, estimate_articulation, track_extent
 from artisg.errors import InputError
 from artisg.memory.articulation import QUAT_NORM_TOL
+from artisg.strict_json import brief
 
 # A track needs at least this many poses to define a line or a circle.
 MIN_TRACK_POSES = 3
@@ -83,12 +84,6 @@ def estimate_track_file(path, options=None):
         raise InputError(f"{_display(Path(path))}: {exc}") from exc
 
 
-def _excerpt(text: str) -> str:
-    """repr of `text`, cut to at most EXCERPT_CHARS characters (ending in "..." when cut): safe to quote in one line."""
-    r = repr(text[:EXCERPT_CHARS])
-    return r if len(r) <= EXCERPT_CHARS and len(text) <= EXCERPT_CHARS else r[:EXCERPT_CHARS - 3] + "..."
-
-
 def _display(p: Path) -> str:
     """The path as one printable line (a file name may hold a newline)."""
     s = str(p)
@@ -131,7 +126,7 @@ def _parse_rows(text: str, name: str) -> tuple[np.ndarray, np.ndarray]:
             continue
         if not _ROW.fullmatch(body):
             bad = next(f for f in _FIELD_SEPARATOR.split(body) if not _NUMBER.fullmatch(f))
-            raise InputError(f"{name}:{lineno}: {_excerpt(bad)} is not a plain decimal number "
+            raise InputError(f"{name}:{lineno}: {brief(bad, EXCERPT_CHARS)} is not a plain decimal number "
                              "(allowed: e.g. 0.25, -1.5e-3; no nan, inf, hex or '_')")
         fields = body.split()  # the separators are ASCII blanks (_ROW)
         if len(fields) < POSITION_COLUMNS:

@@ -29,8 +29,9 @@ import numpy as np
 from artisg.atomic import StagedWriter, publish_folder, staging_dir
 from artisg.errors import ArtisgError
 from artisg.registration.anchor_marker import ANCHOR_CORNER_ORDER, AnchorMarker
-from artisg.scan.folder import (SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, anchor_from_json,
-                                brief, load_scan, optional_object, read_json, real_number, real_numbers)
+from artisg.scan.folder import (SCAN_JSON, Scan, ScanError, ScanFrame, ScanWriter, anchor_from_json, load_scan,
+                                optional_object, read_json, real_number, real_numbers)
+from artisg.strict_json import brief
 from robots.camera import PinholeIntrinsics
 from robots.tracking_sphere import MarkerLayout, MarkerLayoutError, load_layout, save_layout
 

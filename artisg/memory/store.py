@@ -17,7 +17,6 @@ import io
 import json
 import math
 import os
-import reprlib
 import stat
 import struct
 import tokenize
@@ -34,6 +33,7 @@ from artisg.errors import GraphError, MemoryFileError
 from artisg.memory.articulation import Articulation, Trajectory
 from artisg.memory.nodes import ElementNode, ObjectNode, check_node_id
 from artisg.memory.scene_graph import SceneGraph
+from artisg.strict_json import JSONRefused, brief, loads_strict
 from artisg.transforms import QUAT_ORDER
 
 FORMAT_NAME = "artisg-graph"
@@ -54,8 +54,6 @@ MAX_MEMBERS = 65535
 MAX_DIRECTORY_BYTES = 8 * 2**20
 # JSON nesting at most this deep: the format nests 4 levels and meta a few more; deeper only exhausts the stack.
 MAX_JSON_DEPTH = 64
-# JSON integers within int64: the format has no use for larger ones, and they overflow float and numpy conversions.
-MAX_JSON_INT = 2**63 - 1
 # Arrays have at most this many dimensions: points and poses are 2-D; features, timestamps and quality 1-D.
 MAX_ARRAY_NDIM = 2
 # Room for a member's .npy header beside its data when save_graph checks sizes [bytes] (numpy writes 128).
@@ -229,12 +227,12 @@ class _Members:
     def array(self, key: str, what: str) -> np.ndarray:
         """The float array member `key` (a name from the JSON), for `what` (e.g. "object a points")."""
         if key not in self._infos:
-            raise GraphError(f"{what}: array {_show(key)} is missing from the archive")
+            raise GraphError(f"{what}: array {brief(key)} is missing from the archive")
         return _npy_array(self.path, key, self._read(key, MAX_MEMBER_BYTES), _FLOAT_MEMBER)
 
     def _read(self, key: str, limit: int) -> bytes:
         info = self._infos[key]
-        name = _show(info.filename)
+        name = brief(info.filename)
         if info.flag_bits & 0x1:
             raise MemoryFileError(self.path, f"member {name} is encrypted; memory files are not")
         if info.compress_type not in _ZIP_METHODS:
@@ -261,7 +259,7 @@ class _Members:
 
 def _npy_array(path: Path, key: str, data: bytes, allowed: tuple[str, tuple[int, ...], str]) -> np.ndarray:
     """Parse the .npy bytes of member `key`; its header must describe exactly the data that follows it."""
-    name = _show(key + _NPY_SUFFIX)
+    name = brief(key + _NPY_SUFFIX)
     fp = io.BytesIO(data)
     try:
         with warnings.catch_warnings():
@@ -279,96 +277,45 @@ def _npy_array(path: Path, key: str, data: bytes, allowed: tuple[str, tuple[int,
     if dtype.hasobject:
         raise MemoryFileError(path, f"member {name} holds pickled (object) data; memory files hold plain arrays")
     if dtype.kind != kind or dtype.itemsize not in itemsizes or dtype.shape:
-        raise MemoryFileError(path, f"member {name} has dtype {_show(str(dtype))}; allowed: {words}")
+        raise MemoryFileError(path, f"member {name} has dtype {brief(str(dtype))}; allowed: {words}")
     if len(shape) > MAX_ARRAY_NDIM or not all(not isinstance(d, bool) and d >= 0 for d in shape):
-        raise MemoryFileError(path, f"member {name} has shape {_show(shape)}; allowed: at most {MAX_ARRAY_NDIM} "
+        raise MemoryFileError(path, f"member {name} has shape {brief(shape)}; allowed: at most {MAX_ARRAY_NDIM} "
                                     "dimensions, none negative")
     count = math.prod(shape)
     offset = fp.tell()
     if count * dtype.itemsize != len(data) - offset:
-        raise MemoryFileError(path, f"member {name}: its header declares shape {_show(shape)} of {dtype} "
+        raise MemoryFileError(path, f"member {name}: its header declares shape {brief(shape)} of {dtype} "
                                     f"({count * dtype.itemsize} bytes) but it holds {len(data) - offset} bytes of data")
     if max(shape, default=0) > MAX_MEMBER_BYTES:  # only an empty array gets here with such a dimension
-        raise MemoryFileError(path, f"member {name} has shape {_show(shape)}; allowed: dimensions up to "
+        raise MemoryFileError(path, f"member {name} has shape {brief(shape)}; allowed: dimensions up to "
                                     f"{MAX_MEMBER_BYTES}")
     flat = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
     return flat.reshape(shape, order="F" if fortran_order else "C").copy()
 
 
-class _RefusedValue(ValueError):
-    """A JSON value that the json module would parse but the format refuses (non-finite or huge numbers)."""
-
-
 def _parse_structure(raw: bytes) -> dict:
     """graph.json's bytes as a JSON object of finite numbers, int64 integers and UTF-8 strings; GraphError if not."""
     try:
-        structure = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant, parse_float=_finite_float,
-                               parse_int=_int64)
-    except UnicodeDecodeError as exc:
-        raise GraphError(f"{_STRUCTURE_KEY} is not UTF-8 text ({_describe(exc)})") from None
-    except RecursionError:
-        raise GraphError(f"{_STRUCTURE_KEY} nests deeper than {MAX_JSON_DEPTH} levels") from None
-    except _RefusedValue as exc:
-        raise GraphError(f"{_STRUCTURE_KEY} holds {exc}") from None
-    except ValueError as exc:  # JSONDecodeError, and int() of more digits than Python converts
-        raise GraphError(f"{_STRUCTURE_KEY} is not valid JSON ({_describe(exc)})") from None
+        structure = loads_strict(raw, max_depth=MAX_JSON_DEPTH, int64=True, allow_duplicate_keys=True)
+    except JSONRefused as exc:
+        raise GraphError(f"{_STRUCTURE_KEY}: {exc}") from None
     if not isinstance(structure, dict):
         raise GraphError(f"{_STRUCTURE_KEY} must hold a JSON object, got {_json_type(structure)}")
-    _check_json_tree(structure)
     return structure
-
-
-def _refuse_constant(name: str):
-    raise _RefusedValue(f"{name}: only finite numbers are allowed")
-
-
-def _finite_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise _RefusedValue(f"the number {_show(text)}, beyond a 64-bit float: only finite numbers are allowed")
-    return value
-
-
-def _int64(text: str) -> int:
-    value = int(text)
-    if abs(value) > MAX_JSON_INT:
-        raise _RefusedValue(f"the integer {_show(text)}: integers are allowed up to {MAX_JSON_INT} in size")
-    return value
-
-
-def _check_json_tree(value) -> None:
-    """Refuse nesting deeper than MAX_JSON_DEPTH and strings that are not valid Unicode (lone surrogates)."""
-    stack = [(value, 1)]
-    while stack:
-        node, depth = stack.pop()
-        if isinstance(node, str):
-            if not node.isascii():
-                try:
-                    node.encode("utf-8")
-                except UnicodeEncodeError:
-                    raise GraphError(f"{_STRUCTURE_KEY} holds the string {_show(node)}, which is not valid "
-                                     "Unicode (a lone surrogate)") from None
-            continue
-        if not isinstance(node, (dict, list)):
-            continue
-        if depth >= MAX_JSON_DEPTH:
-            raise GraphError(f"{_STRUCTURE_KEY} nests deeper than {MAX_JSON_DEPTH} levels")
-        children = [*node.keys(), *node.values()] if isinstance(node, dict) else node
-        stack.extend((child, depth + 1) for child in children)
 
 
 def _check_header(path: Path, structure: dict) -> None:
     if structure.get("format") != FORMAT_NAME:
-        raise MemoryFileError(path, f"format is {_show(structure.get('format'))}, expected {FORMAT_NAME!r}")
+        raise MemoryFileError(path, f"format is {brief(structure.get('format'))}, expected {FORMAT_NAME!r}")
     version = structure.get("version")
     if type(version) is not int or version != FORMAT_VERSION:
         raise MemoryFileError(
-            path, f"format version {_show(version)} is not supported (this ArtiSG reads version {FORMAT_VERSION}, "
+            path, f"format version {brief(version)} is not supported (this ArtiSG reads version {FORMAT_VERSION}, "
                   "an integer)"
         )
     if structure.get("quaternion_order") != QUAT_ORDER:
         raise MemoryFileError(
-            path, f"quaternion order {_show(structure.get('quaternion_order'))} is not supported "
+            path, f"quaternion order {brief(structure.get('quaternion_order'))} is not supported "
                   f"(expected {QUAT_ORDER!r})"
         )
 
@@ -484,7 +431,7 @@ def _from_structure(structure: dict, array: ArrayReader) -> SceneGraph:
         graph.add_element(_element_node(entry, eid, parents[eid], array))
     extra = set(parents) - element_ids
     if extra:
-        raise GraphError(f"dangling edge: missing element(s) {_show(sorted(extra))}")
+        raise GraphError(f"dangling edge: missing element(s) {brief(sorted(extra))}")
     return graph.validate()
 
 
@@ -556,16 +503,16 @@ def _meta(structure: dict) -> dict:
     for key, kind in _META_TYPES.items():
         value = meta.get(key)
         if value is not None and type(value) is not kind:
-            raise GraphError(f"meta {key!r} must be {_JSON_TYPE_NAMES[kind]} or null, got {_show(value)}")
+            raise GraphError(f"meta {key!r} must be {_JSON_TYPE_NAMES[kind]} or null, got {brief(value)}")
     source = meta.get("scan_source") or {}
     for key, kind in _SCAN_SOURCE_TYPES.items():
         value = source.get(key)
         if value is not None and type(value) is not kind:
-            raise GraphError(f"meta scan_source {key!r} must be {_JSON_TYPE_NAMES[kind]} or null, got {_show(value)}")
+            raise GraphError(f"meta scan_source {key!r} must be {_JSON_TYPE_NAMES[kind]} or null, got {brief(value)}")
     for key, frames in (meta.get("selected_frames") or {}).items():
         if not isinstance(frames, list) or any(type(k) is not int for k in frames):
-            raise GraphError(f"meta selected_frames {_show(key)} must be a list of integer frame indices, "
-                             f"got {_show(frames)}")
+            raise GraphError(f"meta selected_frames {brief(key)} must be a list of integer frame indices, "
+                             f"got {brief(frames)}")
     anchor = meta.get("anchor") or {}
     if "T_world_anchor" in anchor:
         _numbers(anchor["T_world_anchor"], "meta anchor T_world_anchor (a row-major 4x4)", 16)
@@ -575,13 +522,13 @@ def _meta(structure: dict) -> dict:
 def _list(structure: dict, key: str) -> list:
     value = structure.get(key)
     if not isinstance(value, list):
-        raise GraphError(f"{key!r} must be a JSON list, got {_show(value)}")
+        raise GraphError(f"{key!r} must be a JSON list, got {brief(value)}")
     return value
 
 
 def _object(value, where: str) -> dict:
     if not isinstance(value, dict):
-        raise GraphError(f"{where} must be a JSON object, got {_show(value)}")
+        raise GraphError(f"{where} must be a JSON object, got {brief(value)}")
     return value
 
 
@@ -593,35 +540,30 @@ def _required(entry: dict, key: str, where: str):
 
 def _string(value, where: str) -> str:
     if not isinstance(value, str):
-        raise GraphError(f"{where} must be a string, got {_show(value)}")
+        raise GraphError(f"{where} must be a string, got {brief(value)}")
     return value
 
 
 def _integer(value, where: str) -> int:
     if type(value) is not int:
-        raise GraphError(f"{where} must be an integer, got {_show(value)}")
+        raise GraphError(f"{where} must be an integer, got {brief(value)}")
     return value
 
 
 def _number(value, where: str) -> float:
     if type(value) not in (int, float) or not math.isfinite(value):
-        raise GraphError(f"{where} must be a finite number, got {_show(value)}")
+        raise GraphError(f"{where} must be a finite number, got {brief(value)}")
     return float(value)
 
 
 def _numbers(value, where: str, length: int) -> list[float]:
     if not isinstance(value, list) or len(value) != length:
-        raise GraphError(f"{where} must be a list of {length} numbers, got {_show(value)}")
+        raise GraphError(f"{where} must be a list of {length} numbers, got {brief(value)}")
     return [_number(v, where) for v in value]
 
 
 def _json_type(value) -> str:
     return _JSON_TYPE_NAMES.get(type(value), type(value).__name__)
-
-
-def _show(value) -> str:
-    """A short repr of a value from the file, for messages."""
-    return reprlib.repr(value)
 
 
 def _describe(exc: BaseException) -> str:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from artisg.errors import InputError, RobotModelError
-from robots.tracking_sphere import aruco_dictionary, brief
+from artisg.strict_json import brief
+from robots.tracking_sphere import aruco_dictionary
 
 ANCHOR_CORNER_ORDER: tuple[str, ...] = ("top_left", "top_right", "bottom_right", "bottom_left")
 # Under 1 cm a wall marker spans too few pixels to be located from where a scan or a demonstration looks [m].

@@ -37,6 +37,7 @@ from PIL import Image
 from artisg.atomic import StagedWriter, publish_folder, staging_dir
 from artisg.errors import ArtisgError
 from artisg.registration.anchor_marker import AnchorMarker, AnchorMarkerError
+from artisg.strict_json import JSONRefused, brief, loads_strict
 from robots.camera import PinholeIntrinsics
 
 SCAN_FORMAT_NAME = "artisg-scan"
@@ -80,18 +81,6 @@ class ScanError(ArtisgError):
 
 # ----------------------------------------------------------------------------------------- JSON and paths
 
-def brief(value) -> str:
-    """A short description of a JSON value for an error message (never a huge or deeply nested repr)."""
-    if isinstance(value, dict):
-        return "an object"
-    if isinstance(value, list):
-        return f"a list of {len(value)}"
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
-        return f"an integer of {value.bit_length()} bits"
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def real_number(value) -> float | None:
     """``value`` as a float if it is a JSON number (not a bool, not a string) within float range, else None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -108,25 +97,6 @@ def real_numbers(value, n: int) -> np.ndarray | None:
         return None
     out = [real_number(x) for x in value]
     return None if any(x is None for x in out) else np.array(out)
-
-
-def _check_tree(doc, path: Path, error: type[ArtisgError]) -> None:
-    """Refuse JSON nested deeper than MAX_JSON_DEPTH and strings that are not valid Unicode (lone
-    surrogates: they cannot be printed or used as file names). Iterative, so it cannot overflow the stack."""
-    stack = [(doc, 1)]
-    while stack:
-        value, depth = stack.pop()
-        if isinstance(value, (dict, list)):
-            if depth > MAX_JSON_DEPTH:
-                raise error(path, f"JSON nested more than {MAX_JSON_DEPTH} levels deep")
-            if isinstance(value, dict):
-                stack.extend((k, depth) for k in value)
-            stack.extend((v, depth + 1) for v in (value.values() if isinstance(value, dict) else value))
-        elif isinstance(value, str):
-            try:
-                value.encode("utf-8")
-            except UnicodeEncodeError:
-                raise error(path, f"the string {brief(value)} is not valid Unicode (a lone surrogate)") from None
 
 
 def folder_file(root_real: str, path: Path, error: type[ArtisgError], missing: str) -> int:
@@ -159,21 +129,19 @@ def relative_file(root: Path, rel, where: Path, what: str, error: type[ArtisgErr
 
 def read_json(path: Path, root_real: str, error: type[ArtisgError], missing: str):
     """The parsed JSON document at ``path`` (a file inside the folder, at most MAX_JSON_BYTES, nested at
-    most MAX_JSON_DEPTH levels); every problem is an ``error`` naming the file."""
+    most MAX_JSON_DEPTH levels); every problem is an ``error`` naming the file. NaN, Infinity and repeated
+    keys pass the parser: the field checks name the field."""
     size = folder_file(root_real, path, error, missing)
     if size > MAX_JSON_BYTES:
         raise error(path, f"is {size} bytes; at most {MAX_JSON_BYTES} are read")
     try:
         raw = path.read_bytes()
-        doc = json.loads(raw)
     except OSError as exc:
         raise error(path, f"cannot be read ({exc.strerror or exc})") from None
-    except RecursionError:
-        raise error(path, f"JSON nested more than {MAX_JSON_DEPTH} levels deep") from None
-    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, an integer of over 4300 digits
-        raise error(path, f"not valid JSON ({str(exc)[:200]})") from None
-    _check_tree(doc, path, error)
-    return doc
+    try:
+        return loads_strict(raw, max_depth=MAX_JSON_DEPTH, allow_nan=True, allow_duplicate_keys=True)
+    except JSONRefused as exc:
+        raise error(path, str(exc)) from None
 
 
 def optional_object(meta: dict, key: str, where: Path, error: type[ArtisgError]) -> dict:

@@ -6,7 +6,6 @@ raises SceneError naming the file and the item.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import mujoco
@@ -18,6 +17,7 @@ from artisg.sim.layout import OFFSCREEN_MAX
 from artisg.sim.records import ElementRecord, JointRecord, ObjectRecord, closed_data, subtree_bodies
 from artisg.sim.room import add_camera
 from artisg.sim.sim_scene import SimScene
+from artisg.strict_json import JSONRefused, brief, loads_strict
 
 SIDECAR_SUFFIX = ".artisg.json"
 SIDECAR_VERSION = 1
@@ -34,8 +34,6 @@ MAX_SIDECAR_DEPTH = 16
 # Largest magnitude of a sidecar number (joint values [rad or m], anchor pose entries [m]): a room's
 # joints and walls lie far inside it, and the simulator stays far from float overflow.
 MAX_SIDECAR_NUMBER = 1e3
-# Characters of a sidecar value quoted in an error message (a hostile value can be megabytes).
-EXCERPT_CHARS = 80
 # Characters of MuJoCo's (multi-line) message about a broken MJCF kept in the one-line error.
 MJCF_ERROR_CHARS = 400
 
@@ -61,7 +59,7 @@ class _Checker:
             self.fail(where, f"expected a JSON object, got {_kind(item)}")
         unknown = sorted(set(item) - allowed)
         if unknown:
-            self.fail(where, f"unknown key(s) {_excerpt(', '.join(unknown))}; allowed: {', '.join(sorted(allowed))}")
+            self.fail(where, f"unknown key(s) {brief(', '.join(unknown))}; allowed: {', '.join(sorted(allowed))}")
         missing = sorted(required - set(item))
         if missing:
             self.fail(where, f"missing key(s) {', '.join(missing)}")
@@ -69,18 +67,18 @@ class _Checker:
 
     def string(self, where: str, value, what: str) -> str:
         if not isinstance(value, str) or not value or not value.isprintable():
-            self.fail(where, f"{what} must be a non-empty string of printable characters, got {_excerpt(value)}")
+            self.fail(where, f"{what} must be a non-empty string of printable characters, got {brief(value)}")
         return value
 
     def number(self, where: str, value, what: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) <= MAX_SIDECAR_NUMBER:
-            self.fail(where, f"{what} must be a number within +-{MAX_SIDECAR_NUMBER:g}, got {_excerpt(value)}")
+            self.fail(where, f"{what} must be a number within +-{MAX_SIDECAR_NUMBER:g}, got {brief(value)}")
         return float(value)
 
     def node_id(self, where: str, value, what: str, hint: str = "") -> str:
         """`value` if it obeys the scene graph's node-id rule (artisg.memory.nodes.NODE_ID_PATTERN)."""
         if not isinstance(value, str) or not NODE_ID_PATTERN.fullmatch(value):
-            self.fail(where, f"{what} {_excerpt(value)} is not a node id: use 1-128 characters of letters, "
+            self.fail(where, f"{what} {brief(value)} is not a node id: use 1-128 characters of letters, "
                              f"digits and _ . : / -{hint}")
         return value
 
@@ -141,20 +139,20 @@ class _Checker:
             self.keys(w, e, _ELEMENT_KEYS, {"label", "geoms"})
             label = e["label"]
             if not isinstance(label, str) or label not in ELEMENT_LABELS:
-                self.fail(w, f"label {_excerpt(label)} not allowed; labels: {', '.join(ELEMENT_LABELS)}")
+                self.fail(w, f"label {brief(label)} not allowed; labels: {', '.join(ELEMENT_LABELS)}")
             geoms = e["geoms"]
             if not isinstance(geoms, list) or not geoms:
-                self.fail(w, f"'geoms' must be a non-empty list of geom names, got {_excerpt(geoms)}")
+                self.fail(w, f"'geoms' must be a non-empty list of geom names, got {brief(geoms)}")
             for g in geoms:
                 gid = self.named(w, mujoco.mjtObj.mjOBJ_GEOM, self.string(w, g, "geom name"), "geom")
                 if m.geom_bodyid[gid] not in bodies:
                     self.fail(w, f"geom {g!r} is not in the object's body subtree")
             visible = e.get("visible", True)
             if not isinstance(visible, bool):
-                self.fail(w, f"'visible' must be true or false, got {_excerpt(visible)}")
+                self.fail(w, f"'visible' must be true or false, got {brief(visible)}")
             joint = e.get("joint")
             if joint is not None and (not isinstance(joint, str) or joint not in joint_names):
-                self.fail(w, f"joint {_excerpt(joint)} is not one of the object's joints "
+                self.fail(w, f"joint {brief(joint)} is not one of the object's joints "
                              f"({', '.join(joint_names) or 'none'}) or null")
             n = counts.get(label, 0)
             counts[label] = n + 1
@@ -170,7 +168,7 @@ class _Checker:
         shape = "must be a 4x4 homogeneous matrix (list of 4 rows of 4 numbers)"
         if not (isinstance(value, list) and len(value) == 4
                 and all(isinstance(row, list) and len(row) == 4 for row in value)):
-            self.fail("anchor_pose_world", f"{shape}, got {_excerpt(value)}")
+            self.fail("anchor_pose_world", f"{shape}, got {brief(value)}")
         T = np.array([[self.number("anchor_pose_world", v, f"entry [{i}][{k}]") for k, v in enumerate(row)]
                       for i, row in enumerate(value)])
         if not np.allclose(T[3], [0, 0, 0, 1]):
@@ -184,10 +182,10 @@ class _Checker:
         self.keys("top level", doc, _TOP_KEYS, {"objects"})
         version = doc.get("version", SIDECAR_VERSION)
         if type(version) is not int or version != SIDECAR_VERSION:  # not True, not 1.0
-            self.fail("version", f"unsupported version {_excerpt(version)}; supported: {SIDECAR_VERSION}")
+            self.fail("version", f"unsupported version {brief(version)}; supported: {SIDECAR_VERSION}")
         objs = doc["objects"]
         if not isinstance(objs, list) or not objs:
-            self.fail("objects", f"must be a non-empty list, got {_excerpt(objs)}")
+            self.fail("objects", f"must be a non-empty list, got {brief(objs)}")
         records, seen, element_ids = [], set(), set()
         for k, o in enumerate(objs):
             where = f"objects[{k}]"
@@ -214,7 +212,7 @@ class _Checker:
                                         elements=elements))
         shared = sorted(seen & element_ids)
         if shared:  # objects and elements are nodes of one scene graph
-            self.fail("objects", f"id(s) {_excerpt(', '.join(shared))} name both an object and an element")
+            self.fail("objects", f"id(s) {brief(', '.join(shared))} name both an object and an element")
         return tuple(records), self.anchor(doc.get("anchor_pose_world"))
 
 
@@ -245,7 +243,7 @@ def read_sidecar(path: str | Path, model: mujoco.MjModel) -> tuple[tuple[ObjectR
     Raises:
         SceneError: the file is unreadable, over MAX_SIDECAR_BYTES, not UTF-8 JSON, nested deeper
             than MAX_SIDECAR_DEPTH, has a duplicate key, or breaks the format (docs/user_scenes.md).
-            The message is one line naming the file and the item, quoting values cut to EXCERPT_CHARS.
+            The message is one line naming the file and the item, quoting values cut by artisg.strict_json.brief.
     """
     side = Path(path)
     try:
@@ -256,55 +254,11 @@ def read_sidecar(path: str | Path, model: mujoco.MjModel) -> tuple[tuple[ObjectR
     if len(raw) > MAX_SIDECAR_BYTES:
         raise SceneError(f"{side}: sidecar larger than {MAX_SIDECAR_BYTES // 2**20} MiB")
     try:
-        doc = json.loads(raw.decode("utf-8"), object_pairs_hook=_unique_keys(side))
-    except UnicodeDecodeError as exc:
-        raise SceneError(f"{side}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
-    except RecursionError:
-        raise SceneError(f"{side}: JSON nested deeper than {MAX_SIDECAR_DEPTH} (the format nests 6 deep)") from None
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{side}: not valid JSON: {exc}") from None
-    except ValueError:  # Python refuses to convert an integer of thousands of digits
-        raise SceneError(f"{side}: a number with thousands of digits; sidecar numbers lie within "
-                         f"+-{MAX_SIDECAR_NUMBER:g}") from None
-    if _depth(doc) > MAX_SIDECAR_DEPTH:
-        raise SceneError(f"{side}: JSON nested deeper than {MAX_SIDECAR_DEPTH} (the format nests 6 deep)")
+        doc = loads_strict(raw, max_depth=MAX_SIDECAR_DEPTH, allow_nan=True,  # _Checker checks each field
+                           allow_lone_surrogates=True)
+    except JSONRefused as exc:
+        raise SceneError(f"{side}: {exc}") from None
     return _Checker(side, model).records(doc)
-
-
-def _unique_keys(side: Path):
-    """json object_pairs_hook building a dict, SceneError on a repeated key (JSON would keep the last silently)."""
-    def hook(pairs):
-        doc = {}
-        for key, value in pairs:
-            if key in doc:
-                raise SceneError(f"{side}: key {_excerpt(key)} given twice in one JSON object")
-            doc[key] = value
-        return doc
-    return hook
-
-
-def _depth(doc) -> int:
-    """Nesting depth of JSON arrays and objects in `doc` (a scalar is 0), without recursion."""
-    deepest, stack = 0, [(doc, 1)]
-    while stack:
-        item, d = stack.pop()
-        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
-        if children is None:
-            continue
-        deepest = max(deepest, d)
-        if d <= MAX_SIDECAR_DEPTH:
-            stack.extend((c, d + 1) for c in children)
-    return deepest
-
-
-def _excerpt(value) -> str:
-    """repr of `value` cut to at most EXCERPT_CHARS characters (ending in "..." when cut): safe to quote in one line."""
-    if isinstance(value, dict):
-        return f"a JSON object ({len(value)} keys)"
-    if isinstance(value, list):
-        return f"a JSON array ({len(value)} items)"
-    text = repr(value[:EXCERPT_CHARS + 1]) if isinstance(value, str) else repr(value)
-    return text if len(text) <= EXCERPT_CHARS else text[:EXCERPT_CHARS - 3] + "..."
 
 
 def _one_line(text: str) -> str:
