@@ -173,6 +173,12 @@ def check_output(path: str | os.PathLike, *, folder: bool = False, error: ErrorF
     """
     path = Path(path)
     parent = path.parent
+    try:
+        os.stat(path)  # pathlib's exists() raises on a name the file system refuses, such as one too long
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        raise error(path, f"cannot be used as an output: {exc.strerror or type(exc).__name__}") from None
     if not parent.is_dir():
         raise error(path, f"folder {parent} does not exist; give a path in an existing folder")
     if folder:

@@ -83,6 +83,8 @@ class Prepared:
     timeout: float | None = None
     stdout: str = "capture"  # capture | devfull | closed | head1
     send_signal: tuple | None = None  # (signal number, delay [s])
+    # A signal may come after the command published its output: then a complete new memory (it loads) is no loss.
+    protect_allows_new_memory: bool = False
     skip: str = ""  # a reason not to run it
     note: str = ""  # what the case did to its input
 
@@ -1283,7 +1285,7 @@ def saving_cases(n: int, seed: int) -> list[Case]:
                 sig = _pick(rng, [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
                 delay = float(rng.uniform(0.2, 1.5))
                 prep = Prepared(["build", str(CTX.scan), "--out", str(out), "--encoder", "hashing"], watch=[d],
-                                protect=[out], send_signal=(sig, delay))
+                                protect=[out], send_signal=(sig, delay), protect_allows_new_memory=True)
                 prep.note = f"{signal.Signals(sig).name} after {delay:.1f} s"
                 return prep
             argv = list(STDOUT_COMMANDS[(round_ + i) % len(STDOUT_COMMANDS)])
@@ -1555,6 +1557,18 @@ def display(argv, stdout: str = "capture") -> str:
                    "head1": " | head -c1"}[stdout]
 
 
+def _loads_as_memory(path) -> bool:
+    """Whether ``path`` is a whole memory file (the output a build published before a late signal)."""
+    from artisg.errors import ArtisgError
+    from artisg.memory import load_graph
+
+    try:
+        load_graph(path)
+    except ArtisgError:
+        return False
+    return True
+
+
 def _snapshot_file(p: Path):
     try:
         if p.is_dir():
@@ -1671,7 +1685,7 @@ def judge(prep: Prepared, rc: int | None, stderr_b: bytes, elapsed: float, timed
         problems.append((f"slower than {prep.max_seconds:.0f} s", f"{elapsed:.1f} s"))
     if rc != 0 or timed_out:
         for p, snap in before["protect"].items():
-            if _snapshot_file(p) != snap:
+            if _snapshot_file(p) != snap and not (prep.protect_allows_new_memory and _loads_as_memory(p)):
                 problems.append(("previous output changed by a failed command", str(p)))
     for p, (mode, rdev) in before["devnodes"].items():
         try:

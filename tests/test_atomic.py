@@ -368,3 +368,11 @@ def test_a_kill_after_the_folder_renames_leaves_no_copy(tmp_path):
     stage = staging_dir(final)
     assert final.is_dir() and not kept.exists()
     stage.rmdir()
+
+
+def test_a_name_the_file_system_refuses_is_one_error(tmp_path):
+    """A 300-character --out name raised a raw OSError (ENAMETOOLONG) from pathlib's exists()."""
+    with pytest.raises(InputError, match="File name too long"):
+        check_output(tmp_path / ("x" * 300), folder=True)
+    with pytest.raises(InputError, match="File name too long"):
+        check_output(tmp_path / ("x" * 300 + ".npz"))

@@ -79,6 +79,22 @@ def test_internal_error_is_one_line_and_the_traceback_goes_to_a_file(monkeypatch
     assert text.startswith("$ artisg scene list\n") and "Traceback" in text and "in _bug" in text
 
 
+def test_a_signal_inside_an_extension_import_is_an_interruption(monkeypatch, capsys):
+    """pybind11 turns a KeyboardInterrupt raised while an extension initialises into ImportError("initialization
+    failed") from it: a SIGHUP during `build`'s imports was reported as an internal error."""
+    from artisg.cli.main import Interrupted
+
+    def importing(args):
+        try:
+            raise Interrupted(signal.SIGHUP)
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(scene_cmd, "_list", importing)
+    assert main(["scene", "list"]) == 128 + signal.SIGHUP
+    assert capsys.readouterr().err == "artisg: interrupted (SIGHUP)\n"
+
+
 def test_internal_error_in_a_run_goes_to_its_folder(monkeypatch, tmp_path, capsys):
     import artisg.eval.rollouts
 

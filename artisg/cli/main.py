@@ -224,6 +224,10 @@ def _run(argv: list[str], debug: bool) -> int:
         summary = f"no result: internal error: {type(exc).__name__}"
         return _internal_error(exc, argv, debug)
     except Exception as exc:  # a bug, not bad input: one line, the traceback kept for the report
+        interrupt = _interrupt_behind(exc)
+        if interrupt is not None:  # a signal inside an extension's import comes back as its ImportError
+            summary = f"no result: interrupted ({signal_name(getattr(interrupt, 'signum', signal.SIGINT))})"
+            return _interrupted(interrupt)
         summary = f"no result: internal error: {type(exc).__name__}"
         return _internal_error(exc, argv, debug)
     finally:
@@ -232,6 +236,18 @@ def _run(argv: list[str], debug: bool) -> int:
         finally:
             if sys.stdout is out:
                 sys.stdout = out.stream
+
+
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt among ``exc``'s causes and contexts (pybind11 turns one raised while an extension
+    module initialises into ImportError("initialization failed") from it), or None."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _interrupted(exc: BaseException) -> int:
