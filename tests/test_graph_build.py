@@ -260,5 +260,5 @@ def test_cli_build_writes_a_loadable_graph(tabletop, tmp_path, capsys):
     graph = load_graph(out)
     assert doc["n_objects"] == len(graph.objects) > 0 and doc["n_elements"] == len(graph.elements)
     assert doc["segmenter"] == "labels" and graph.meta["builder"]["k"] == 3
-    with pytest.raises(InputError, match="--k"):
+    with pytest.raises(SystemExit):  # argparse refuses it: "argument --k: must be an integer in 1..1000"
         _cli(["build", str(scan.root), "--out", str(out), "--k", "0"])

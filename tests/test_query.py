@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from artisg.cli import query_cmd
+from artisg.cli.query_cmd import run_query
 from artisg.errors import ArtisgError, GraphError, InputError
 from artisg.features import element_affordance, embed_graph, get_encoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph, save_graph
@@ -224,8 +225,10 @@ def test_cli_errors_are_one_line(tmp_path):
     path = save_graph(graph, tmp_path / "kitchen.npz")
     with pytest.raises(InputError, match="embedded with encoder 'hashing', not 'minilm': use --encoder hashing"):
         _cli(["query", str(path), "fridge", "--encoder", "minilm"])
-    with pytest.raises(InputError, match="--top must be >= 1"):
+    with pytest.raises(SystemExit):  # argparse refuses it: "argument --top: must be an integer in 1..10000"
         _cli(["query", str(path), "fridge", "--top", "0"])
+    with pytest.raises(InputError, match="--top must be >= 1"):  # the Python entry point checks it too
+        run_query(path, "fridge", top=0)
 
 
 @pytest.mark.parametrize(
