@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 
 from cli_run import exit_code  # tests/ is on sys.path under pytest
+from artisg.errors import InputError
 from artisg.eval.tracking_suite import (
+    DEMO_SEED_BASE,
     DRIFT_WINDOW_S,
     JOINT_TYPES,
+    MAX_SCENE_SEEDS,
     _summarise,
     FAULT_SET,
     axis_errors,
@@ -81,6 +84,30 @@ def test_cases_cover_both_types_and_several_kinds_deterministically():
         assert len(mine) == 6
         assert len({c.object_kind for c in mine}) >= 2
     assert len({c.name for c in cases}) == len(cases)
+
+
+def test_a_case_set_seed_draws_other_scenes_and_other_people(monkeypatch, tmp_path):
+    """`eval tracking` always drew its scenes from seed 0 up; --seed S draws them from 200 S up, and its
+    demonstrations from DEMO_SEED_BASE + S, so a new S gives cases nobody tuned on. Set 0 is unchanged."""
+    import artisg.eval.tracking_suite as suite
+    from artisg.cli import arguments
+
+    dev, fresh = tracking_cases(2), tracking_cases(2, seed=3)
+    assert all(c.seed < MAX_SCENE_SEEDS for c in dev)
+    assert all(3 * MAX_SCENE_SEEDS <= c.seed < 4 * MAX_SCENE_SEEDS for c in fresh)
+    assert {c.joint_type for c in fresh} == set(JOINT_TYPES)
+    with pytest.raises(InputError, match="case-set seed"):
+        tracking_cases(2, seed=-1)
+    assert arguments.TRACKING_CASE_SETS_MAX == suite.MAX_CASE_SET_SEED
+
+    drawn = []
+    monkeypatch.setattr(suite, "render_case", lambda case, cond, work, seed_base: drawn.append(seed_base) or (0, 0))
+    monkeypatch.setattr(suite, "score_case", lambda *a, **k: {})
+    monkeypatch.setattr(suite, "_summarise", lambda rows, method: {})
+    report = suite.run_tracking_suite(1, n_fault_per_type=0, views=["dynamic"], methods=["artisg"],
+                                      work_dir=tmp_path, seed=3, progress=False)
+    assert drawn == [DEMO_SEED_BASE + 3] * 2 and report["settings"]["seed"] == 3
+    assert [c["seed"] for c in report["cases"]] == [c.seed for c in tracking_cases(1, seed=3)]
 
 
 def _seeds_drawn(monkeypatch, case, tmp_path, **kwargs) -> dict[str, tuple]:

@@ -24,6 +24,8 @@ SCAN_FRAMES_MAX = 20_000
 DEMO_FPS_MAX = 120.0
 # A demonstrated opening's duration [s], as artisg.sim.demonstrator.OPEN_DURATION_LIMITS_S (a test keeps them equal).
 OPEN_DURATION_LIMITS_S = (0.3, 30.0)
+# Case sets of `eval tracking --seed` (artisg.eval.tracking_suite.MAX_CASE_SET_SEED; a test keeps them equal).
+TRACKING_CASE_SETS_MAX = 2**32 // 200 - 1
 # Query results printed.
 TOP_MAX = 10_000
 

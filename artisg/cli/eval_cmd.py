@@ -50,6 +50,10 @@ def add_parser(verbs) -> None:
     t.add_argument("--work-dir", metavar="DIR",
                    help="keep the rendered demonstrations here and reuse them on the next run (default: a temp dir)")
     t.add_argument("--workers", type=arguments.workers, default=1, help="parallel worker processes (default 1)")
+    t.add_argument("--seed", type=arguments.int_in(0, arguments.TRACKING_CASE_SETS_MAX), default=0,
+                   help="case set: S draws its scenes from scene seeds 200*S to 200*S+199 and other people's "
+                        "demonstrations (default 0, the development set; scene seeds 7000 and up, S >= 35, "
+                        "are reserved for evaluation by others)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
     add_record_options(t)
     t.set_defaults(run=_tracking)
@@ -111,7 +115,8 @@ def _tracking(args) -> int:
 
     run, recorder = open_run(args, "eval-tracking")
     report = run_tracking_suite(args.n, n_fault_per_type=args.fault_n, methods=args.methods, views=args.views,
-                                work_dir=args.work_dir, workers=args.workers, progress=not args.json)
+                                work_dir=args.work_dir, workers=args.workers, seed=args.seed,
+                                progress=not args.json)
     record_tracking_eval(recorder, report)
     finish_run(run, report, summary=f"{len(report['cases'])} case(s), methods {', '.join(report['methods'])}")
     if args.json:

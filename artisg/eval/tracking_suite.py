@@ -64,8 +64,12 @@ JOINT_TYPES = ("prismatic", "revolute")
 METHODS = ("artisg", "surface_flow")
 VIEWS = ("static", "dynamic")
 FAULT_SET = "dynamic_faults"
+# Scene seeds searched for cases: a --seed S set draws its scenes from [S * MAX_SCENE_SEEDS, (S + 1) * MAX_SCENE_SEEDS).
 MAX_SCENE_SEEDS = 200
+# The demonstrations' random streams start from (DEMO_SEED_BASE + S, case, condition); a tag, not a scene seed.
 DEMO_SEED_BASE = 7000
+# The largest --seed: its scene seeds stay below numpy's 2**32 (scene seeds 7000 and up, --seed >= 35, are others').
+MAX_CASE_SET_SEED = 2**32 // MAX_SCENE_SEEDS - 1
 # The SLAM floor's drift part: the camera-pose error averaged over this window about each frame [s] (its
 # 1.5 mm / 0.12 deg per-frame jitter drops by sqrt(15) at 30 Hz; the drift barely moves in 0.5 s).
 DRIFT_WINDOW_S = 0.5
@@ -90,21 +94,23 @@ class TrackingCase:
         return f"{self.index:03d}_{self.family}{self.seed}_{self.element_id.replace('/', '-')}"
 
 
-def tracking_cases(n_per_type: int) -> list[TrackingCase]:
-    """`n_per_type` cases per joint type, round-robin over object kinds (deterministic)."""
+def tracking_cases(n_per_type: int, seed: int = 0) -> list[TrackingCase]:
+    """`n_per_type` cases per joint type, round-robin over object kinds (deterministic), from the scene seeds
+    of case set `seed`: [seed * MAX_SCENE_SEEDS, (seed + 1) * MAX_SCENE_SEEDS). Set 0 is the development set."""
     from artisg.sim.scene import build_scene
 
     if isinstance(n_per_type, bool) or not isinstance(n_per_type, int) or n_per_type < 1:
         raise InputError(f"cases per joint type must be an integer >= 1, got {n_per_type!r}")
+    first = _check_case_set(seed) * MAX_SCENE_SEEDS
     pools: dict[str, dict[str, list[tuple]]] = {t: {} for t in JOINT_TYPES}
-    for seed in range(MAX_SCENE_SEEDS):
+    for scene_seed in range(first, first + MAX_SCENE_SEEDS):
         for family in SCENE_FAMILIES:
-            truth = build_scene(family, seed=seed).truth
+            truth = build_scene(family, seed=scene_seed).truth
             for obj in truth.objects:
                 joints = {j.name: j for j in obj.joints}
                 for e in obj.elements:
                     if e.label in CASE_LABELS and e.joint in joints:
-                        pools[joints[e.joint].type].setdefault(obj.kind, []).append((family, seed, e.id))
+                        pools[joints[e.joint].type].setdefault(obj.kind, []).append((family, scene_seed, e.id))
         if all(sum(len(v) for v in pools[t].values()) >= 3 * n_per_type for t in JOINT_TYPES):
             break
     cases: list[TrackingCase] = []
@@ -115,14 +121,20 @@ def tracking_cases(n_per_type: int) -> list[TrackingCase]:
             progressed = False
             for kind in kinds:
                 if depth < len(pools[jtype][kind]) and picked < n_per_type:
-                    family, seed, eid = pools[jtype][kind][depth]
-                    cases.append(TrackingCase(len(cases), family, seed, eid, kind, jtype))
+                    family, scene_seed, eid = pools[jtype][kind][depth]
+                    cases.append(TrackingCase(len(cases), family, scene_seed, eid, kind, jtype))
                     picked += 1
                     progressed = True
             if not progressed:
-                raise InputError(f"only {picked} {jtype} cases exist in {MAX_SCENE_SEEDS} scene seeds")
+                raise InputError(f"only {picked} {jtype} cases exist in scene seeds {first}..{first + MAX_SCENE_SEEDS - 1}")
             depth += 1
     return cases
+
+
+def _check_case_set(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_CASE_SET_SEED:
+        raise InputError(f"the case-set seed must be an integer in 0..{MAX_CASE_SET_SEED}, got {seed!r}")
+    return seed
 
 
 def _demo_paths(work_dir: Path, case: TrackingCase, condition: str) -> tuple[Path, Path]:
@@ -286,8 +298,8 @@ def _fill_axis(m: dict, est_type: str, direction, point, joint: dict, centroid) 
 
 
 def _job(args) -> tuple[int, str, dict]:
-    case, condition, work_dir, methods = args
-    demo_dir, truth_path = render_case(case, condition, Path(work_dir))
+    case, condition, work_dir, methods, seed_base = args
+    demo_dir, truth_path = render_case(case, condition, Path(work_dir), seed_base=seed_base)
     return case.index, condition, score_case(demo_dir, truth_path, methods, seed=case.index)
 
 
@@ -321,11 +333,13 @@ def _max(values) -> float | None:
 
 def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, methods: Sequence[str] = METHODS,
                        views: Sequence[str] = VIEWS, work_dir: str | os.PathLike | None = None, workers: int = 1,
-                       progress: bool = True) -> dict:
+                       seed: int = 0, progress: bool = True) -> dict:
     """Render (or reuse), track and score the benchmark; the report document (see `tracking_table`).
 
     `n_fault_per_type` cases per joint type (the first of each type) are also demonstrated
     with all three faults (0 = no fault set). `workers` processes render and score in parallel.
+    `seed` picks the case set: other scenes (`tracking_cases`) and other people's demonstrations
+    (DEMO_SEED_BASE + seed); 0 is the set the benchmark's figures and the tracker's tuning used.
     """
     for m in methods:
         if m not in METHODS:
@@ -337,7 +351,8 @@ def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, meth
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     if not 0 <= n_fault_per_type <= n_per_type:
         raise InputError(f"fault cases per type must be in 0..{n_per_type}, got {n_fault_per_type}")
-    cases = tracking_cases(n_per_type)
+    cases = tracking_cases(n_per_type, seed)
+    seed_base = DEMO_SEED_BASE + seed
     scratch = contextlib.ExitStack()  # a scratch folder (work_dir None) goes in the finally, also on KeyboardInterrupt
     results: dict[tuple[int, str], dict] = {}
     try:
@@ -345,9 +360,9 @@ def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, meth
             work_dir = scratch.enter_context(scratch_dir(name="artisg-eval-tracking"))
         work = Path(work_dir)
         work.mkdir(parents=True, exist_ok=True)
-        jobs = [(c, v, str(work), tuple(methods)) for v in views for c in cases]
+        jobs = [(c, v, str(work), tuple(methods), seed_base) for v in views for c in cases]
         fault_cases = [c for t in JOINT_TYPES for c in [c for c in cases if c.joint_type == t][:n_fault_per_type]]
-        jobs += [(c, FAULT_SET, str(work), tuple(methods)) for c in fault_cases]
+        jobs += [(c, FAULT_SET, str(work), tuple(methods), seed_base) for c in fault_cases]
         if workers == 1:
             it = map(_job, jobs)
             for index, condition, scores in progress_bar(it, total=len(jobs), label="eval tracking", enabled=progress):
@@ -362,7 +377,7 @@ def run_tracking_suite(n_per_type: int = 20, *, n_fault_per_type: int = 10, meth
         scratch.close()
     by_index = {c.index: c for c in cases}
     conditions = [*views] + ([FAULT_SET] if fault_cases else [])
-    report = {"settings": {"n_per_type": n_per_type, "n_fault_per_type": len(fault_cases) // len(JOINT_TYPES),
+    report = {"settings": {"seed": seed, "n_per_type": n_per_type, "n_fault_per_type": len(fault_cases) // len(JOINT_TYPES),
                            "views": list(views), "methods": list(methods),
                            "faults": "hide-sphere 1 s + drop 10 % + SLAM jump 2 cm (dynamic view)",
                            "kinds": {t: sorted({c.object_kind for c in cases if c.joint_type == t})
