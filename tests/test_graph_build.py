@@ -262,3 +262,18 @@ def test_cli_build_writes_a_loadable_graph(tabletop, tmp_path, capsys):
     assert doc["segmenter"] == "labels" and graph.meta["builder"]["k"] == 3
     with pytest.raises(SystemExit):  # argparse refuses it: "argument --k: must be an integer in 1..1000"
         _cli(["build", str(scan.root), "--out", str(out), "--k", "0"])
+
+
+def test_any_label_and_instance_id_the_scan_format_allows_makes_valid_nodes():
+    """Fresh fuzz draws: instance id 65535 (the format's largest) was refused by fusion's 15-bit packing after the
+    scan had loaded, and a 500-character label made an object id over the 128-character node-id limit."""
+    from artisg.graph.builder import MAX_SLUG_CHARS, _slug
+    from artisg.graph.fusion import VoxelFuser
+    from artisg.memory.nodes import check_node_id
+
+    assert check_node_id(f"{_slug('x' * 500)}_0/handle_10") and len(_slug("x" * 500)) == MAX_SLUG_CHARS
+    fuser = VoxelFuser(0.01)
+    fuser.add(np.array([[0.5, 0.5, 0.5], [-100.0, 100.0, 3.0]]), np.array([65535, 1]))
+    cloud = fuser.finish()
+    assert sorted(cloud.instance_ids.tolist()) == [1, 65535]
+    np.testing.assert_allclose(np.sort(cloud.points_world[:, 0]), [-100.0, 0.5], atol=1e-4)

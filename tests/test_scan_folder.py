@@ -172,7 +172,7 @@ WRONG_TYPES = {  # scan.json change -> what the error says; each crashed or was 
     "label not a string": (lambda m: m.update(instances={"1": {"label": 5}}), "instances entry '1'"),
     "instance id not decimal": (lambda m: m.update(instances={"+1": {"label": "x"}}), "instances entry"),
     "width as a string": (lambda m: m["intrinsics"].update(width="64"), "intrinsics.width must be an integer"),
-    "fx as a bool": (lambda m: m["intrinsics"].update(fx=True), "intrinsics.fx must be a finite number"),
+    "fx as a bool": (lambda m: m["intrinsics"].update(fx=True), "intrinsics.fx must be a number in"),
     "intrinsics null": (lambda m: m.update(intrinsics=None), "intrinsics must be an object"),
     "t as a string": (lambda m: m["frames"][0].update(t="0.0"), "frame 0: t must be a finite number"),
     "t null": (lambda m: m["frames"][1].update(t=None), "frame 1: t must be a finite number"),
@@ -293,3 +293,14 @@ def test_frame_grown_past_the_size_limit_since_loading_is_refused_before_decodin
     with pytest.raises(ScanError, match=r"depth/000000\.png: image is larger than 8192 px"):
         frame.depth_m()
     assert capfd.readouterr().err == ""
+
+
+@pytest.mark.parametrize("key, value", [("cx", 1e300), ("cx", -1.0), ("cy", 48.0), ("fx", 1e300), ("fy", 0.0)])
+def test_intrinsics_off_the_image_are_refused_at_load(tmp_path, key, value):
+    """A fresh fuzz draw: cx = 1e300 loaded, and fusion failed after the work had started (NaN points)."""
+    root = _write(tmp_path / "s")
+    meta = json.loads((root / "scan.json").read_text())
+    meta["intrinsics"][key] = value
+    (root / "scan.json").write_text(json.dumps(meta))
+    with pytest.raises(ScanError, match=f"intrinsics.{key} must be a number in"):
+        load_scan(root)

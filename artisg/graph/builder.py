@@ -326,9 +326,13 @@ def _weighted_mean(features: np.ndarray, weights) -> np.ndarray:
     return (np.asarray(features, np.float64) * w[:, None]).sum(axis=0).astype(np.float32)
 
 
+# An object id's label part, at most this long: its element ids ("<object>/<label>_<n>") stay within 128.
+MAX_SLUG_CHARS = 64
+
+
 def _slug(label: str) -> str:
-    """A node-id-safe version of a label: "wall cabinet" -> "wall_cabinet"."""
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label.strip()).strip("_") or "object"
+    """A node-id-safe version of a label: "wall cabinet" -> "wall_cabinet", cut to MAX_SLUG_CHARS."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label.strip()).strip("_")[:MAX_SLUG_CHARS] or "object"
 
 
 def _jsonable(value):

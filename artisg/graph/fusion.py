@@ -97,9 +97,10 @@ class SceneCloud:
         return len(self.points_world)
 
 
-# Fusion packs (voxel, instance id) into one int64: 16 bits per voxel axis, 15 bits of id.
-_PACK_AXIS_BITS = 16
-_PACK_ID_BITS = 15
+# Fusion packs (voxel, instance id) into one int64: 15 bits per voxel axis (+-164 m at 1 cm, any room), and
+# the 16 bits of an instance image's id (15 bits refused the ids 32768..65535 the scan format allows).
+_PACK_AXIS_BITS = 15
+_PACK_ID_BITS = 16
 MAX_INSTANCE_ID = (1 << _PACK_ID_BITS) - 1
 
 

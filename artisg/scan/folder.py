@@ -66,6 +66,7 @@ _CHUNK_HEAD = struct.Struct(">I4s")  # length, type
 _CHUNK_CRC = struct.Struct(">I")
 _INSTANCE_ID = re.compile(r"[0-9]{1,5}")
 MAX_INSTANCE_ID = 2**16 - 1  # instance images are 16-bit
+MAX_FOCAL_SIDES = 100.0  # the longest focal length accepted, in image sides
 # Pillow's PNG decoder raises these for a corrupt file (cv2.imdecode would print libpng's complaints
 # on stderr instead).
 _DECODE_ERRORS = (OSError, SyntaxError, ValueError, EOFError, struct.error, zlib.error)
@@ -373,9 +374,12 @@ def _intrinsics(value, where: Path) -> PinholeIntrinsics:
     lens = {}
     for key in ("fx", "fy", "cx", "cy"):
         v = real_number(value.get(key))
-        if v is None or not math.isfinite(v) or (key in ("fx", "fy") and v <= 0):
-            kind = "a finite number > 0" if key in ("fx", "fy") else "a finite number"
-            raise ScanError(where, f"intrinsics.{key} must be {kind} [px], got {brief(value.get(key))}")
+        side = size["width"] if key in ("fx", "cx") else size["height"]
+        # A focal length up to MAX_FOCAL_SIDES image sides (a 0.6 deg field of view); a principal point on the image.
+        low, high = (0.0, MAX_FOCAL_SIDES * side) if key in ("fx", "fy") else (0.0, side - 1.0)
+        if v is None or not (low < v <= high if key in ("fx", "fy") else low <= v <= high):
+            span = f"in (0, {high:g}]" if key in ("fx", "fy") else f"in [0, {high:g}], on the image"
+            raise ScanError(where, f"intrinsics.{key} must be a number {span} [px], got {brief(value.get(key))}")
         lens[key] = v
     return PinholeIntrinsics(size["width"], size["height"], lens["fx"], lens["fy"], lens["cx"], lens["cy"])
 
