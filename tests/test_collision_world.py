@@ -214,12 +214,14 @@ def test_the_module_reads_no_simulator_state():
     import ast
     import inspect
 
-    import artisg.graph.collision_world as module
+    import artisg.graph.collision_world as builder
+    import artisg.memory.collision_world as data
 
-    tree = ast.parse(inspect.getsource(module))
-    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-    names += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    assert not [n for n in names if n.startswith(("artisg.sim", "artisg.eval", "mujoco"))]
+    for module in (builder, data):
+        tree = ast.parse(inspect.getsource(module))
+        names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        names += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        assert not [n for n in names if n.startswith(("artisg.sim", "artisg.eval", "mujoco"))], module.__name__
 
 
 # ---------------------------------------------------------------------------------------- a rendered scan
