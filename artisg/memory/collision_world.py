@@ -9,13 +9,14 @@ queries, which the memory stores and the executor plans against. See docs/collis
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Mapping
 
 import numpy as np
 
 from artisg.errors import GraphError, InputError
+from artisg.strict_json import brief
 
 # Bounds a grid may have: 512^3 voxels is 128 MiB of uint8 states plus 512 MiB of float32 distances.
 MAX_VOXELS = 512**3
@@ -44,35 +45,60 @@ class CollisionWorld:
         origin_m: world position of the grid's minimum corner [m], shape (3,) float64.
         voxel_size_m: voxel edge [m].
         state_grid: `VoxelState` per voxel, shape (nx, ny, nz) uint8, read-only.
-        sdf_m: signed distance [m] from each voxel centre to the obstacle surface (positive in free space,
-            negative inside obstacles), shape (nx, ny, nz) float32, read-only. Obstacles are occupied voxels,
-            and unknown ones when `unknown_is_occupied`; the surface is the faces between obstacle and
-            non-obstacle voxels (so trilinear interpolation is 0 on it).
         unknown_is_occupied: whether unknown voxels count as obstacles (and points outside the grid lie on one).
+        sdf_m (property): signed distance [m] from each voxel centre to the obstacle surface (positive in free
+            space, negative inside obstacles), shape (nx, ny, nz) float32, read-only. Obstacles are occupied
+            voxels, and unknown ones when `unknown_is_occupied`; the surface is the faces between obstacle and
+            non-obstacle voxels (so trilinear interpolation is 0 on it). Computed from the states on first use
+            (one distance transform, ~1 s for a kitchen) and kept: a loaded memory pays for it only when queried.
 
     Queries outside the grid: `state` is UNKNOWN; `distance` is 0.0 (on an obstacle: never clear) when
     unknown_is_occupied, else +inf; `gradient` is 0.
+
+    A world is immutable (its arrays are read-only), so copies share it: `copy.copy` and `copy.deepcopy` return
+    the world itself (a refined graph's deep copy does not duplicate the grid and its field).
     """
 
     origin_m: np.ndarray
     voxel_size_m: float
     state_grid: np.ndarray
-    sdf_m: np.ndarray
     unknown_is_occupied: bool = True
+    # The distance field once computed (or as given by from_arrays); None until then. Use `sdf_m`.
+    _sdf_m: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
-        for array in (self.origin_m, self.state_grid, self.sdf_m):
-            array.setflags(write=False)
+        for array in (self.origin_m, self.state_grid, self._sdf_m):
+            if array is not None:
+                array.setflags(write=False)
+
+    def __copy__(self) -> "CollisionWorld":
+        return self
+
+    def __deepcopy__(self, memo) -> "CollisionWorld":
+        return self
+
+    @property
+    def sdf_m(self) -> np.ndarray:
+        """The signed distance field [m] (nx, ny, nz) float32, read-only (see the class); computed on first use."""
+        sdf = self._sdf_m
+        if sdf is None:
+            sdf = signed_distance(obstacle_mask(self.state_grid, self.unknown_is_occupied), self.voxel_size_m)
+            sdf.setflags(write=False)
+            object.__setattr__(self, "_sdf_m", sdf)  # a cache: the world's value does not change
+        return sdf
+
+    @property
+    def sdf_computed(self) -> bool:
+        """Whether the distance field has been computed (or was given) yet."""
+        return self._sdf_m is not None
 
     @classmethod
     def from_states(cls, origin_m: np.ndarray, voxel_size_m: float, state_grid: np.ndarray,
                     unknown_is_occupied: bool = True) -> "CollisionWorld":
         """A world from its state grid (nx, ny, nz) uint8 (copied: the world's arrays are read-only); the distance
-        field is computed here."""
+        field is computed on first use (`sdf_m`)."""
         state_grid = np.array(state_grid, dtype=np.uint8, order="C")
-        sdf = signed_distance(obstacle_mask(state_grid, unknown_is_occupied), float(voxel_size_m))
-        return cls(np.array(origin_m, dtype=np.float64), float(voxel_size_m), state_grid, sdf,
-                   bool(unknown_is_occupied))
+        return cls(np.array(origin_m, dtype=np.float64), float(voxel_size_m), state_grid, bool(unknown_is_occupied))
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -116,10 +142,11 @@ class CollisionWorld:
         i0 = np.clip(np.floor(g).astype(np.int64), 0, shape - 2)
         frac = np.clip(g - i0, 0.0, 1.0)  # the half voxel along the grid's faces takes the nearest centre's value
         corners = np.empty((len(p), 2, 2, 2), np.float64)
+        sdf = self.sdf_m
         for a in (0, 1):
             for b in (0, 1):
                 for c in (0, 1):
-                    corners[:, a, b, c] = self.sdf_m[i0[:, 0] + a, i0[:, 1] + b, i0[:, 2] + c]
+                    corners[:, a, b, c] = sdf[i0[:, 0] + a, i0[:, 1] + b, i0[:, 2] + c]
         return corners, frac, inside
 
     def distance(self, points_world: np.ndarray) -> np.ndarray:
@@ -149,8 +176,8 @@ class CollisionWorld:
 
     def without_points(self, points_world: np.ndarray, radius_m: float) -> "CollisionWorld":
         """A new world with every voxel whose centre lies within `radius_m` [m] of one of the points (N, 3) [m]
-        set FREE (a target's moving part cut out of the static map by its points), and the distance field
-        recomputed (one distance transform of the whole grid, as in the build). Points outside the grid are
+        set FREE (a target's moving part cut out of the static map by its points); its distance field is
+        computed afresh on first use (one distance transform of the whole grid, as in the build). Points outside the grid are
         ignored. A voxel within radius of a point lies within ceil(radius / voxel) voxels of the point's own."""
         if not (isinstance(radius_m, (int, float)) and math.isfinite(radius_m) and radius_m >= 0):
             raise InputError(f"without_points: radius_m must be a finite number >= 0 [m], got {radius_m!r}")
@@ -184,7 +211,7 @@ class CollisionWorld:
     def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> "CollisionWorld":
         """The world `to_arrays` gave, validated: keys, dtypes, shapes, sizes, finite values, states in
         VoxelState, and a stored SDF whose sign agrees with the states (it is not recomputed; without
-        ``sdf_m`` it is).
+        ``sdf_m`` it is computed from the states on first use).
 
         Raises:
             GraphError: naming the array and what was wrong with it.
@@ -244,6 +271,22 @@ def signed_distance(obstacle: np.ndarray, voxel_m: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------- validation
 
+def check_grid_shape(shape) -> tuple[int, int, int]:
+    """A grid shape (nx, ny, nz) within the bounds (MIN_SIDE_VOXELS..MAX_SIDE_VOXELS a side, at most MAX_VOXELS),
+    checked before anything of that size is allocated (a memory file's header gives it first).
+
+    Raises:
+        GraphError: naming the shape and the bounds.
+    """
+    sides = tuple(shape) if isinstance(shape, (tuple, list)) else (shape,)
+    if len(sides) != 3 or not all(type(n) is int for n in sides):
+        raise GraphError(f"collision world: state must be 3-D with integer sides, got shape {brief(sides)}")
+    if min(sides) < MIN_SIDE_VOXELS or max(sides) > MAX_SIDE_VOXELS or math.prod(sides) > MAX_VOXELS:
+        raise GraphError(f"collision world: state has shape {sides}; each side must be in "
+                         f"[{MIN_SIDE_VOXELS}, {MAX_SIDE_VOXELS}] voxels and the grid at most {MAX_VOXELS}")
+    return sides
+
+
 def _from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> CollisionWorld:
     """See CollisionWorld.from_arrays."""
     if not isinstance(arrays, Mapping):
@@ -261,9 +304,7 @@ def _from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> CollisionWorld:
     state = arr["state"]
     if state.dtype != np.uint8 or state.ndim != 3:
         raise GraphError(f"collision world: state must be a 3-D uint8 array, got {state.ndim}-D {state.dtype}")
-    if min(state.shape) < MIN_SIDE_VOXELS or max(state.shape) > MAX_SIDE_VOXELS or state.size > MAX_VOXELS:
-        raise GraphError(f"collision world: state has shape {state.shape}; each side must be in "
-                         f"[{MIN_SIDE_VOXELS}, {MAX_SIDE_VOXELS}] voxels and the grid at most {MAX_VOXELS}")
+    check_grid_shape(state.shape)
     if state.max() > max(VoxelState):
         raise GraphError(f"collision world: state holds {int(state.max())}; states are "
                          + ", ".join(f"{s.value} ({s.name})" for s in VoxelState))
@@ -296,4 +337,4 @@ def _from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> CollisionWorld:
     if wrong:
         raise GraphError(f"collision world: sdf_m's sign disagrees with the state grid in {wrong} voxels (negative "
                          "exactly in obstacles); the arrays do not belong together")
-    return cls(origin.astype(np.float64), float(size), state.copy(), sdf.copy(), bool(flag))
+    return cls(origin.astype(np.float64), float(size), state.copy(), bool(flag), sdf.copy())
