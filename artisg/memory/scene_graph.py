@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from artisg.errors import GraphError
+from artisg.memory.collision_world import CollisionWorld
 from artisg.memory.nodes import ElementNode, ObjectNode
 
 # Metadata values longer than this (and nested ones) are left out of the summary; --json has them all.
@@ -24,11 +25,14 @@ class SceneGraph:
         objects: object nodes by id, in insertion order.
         elements: element nodes by id, in insertion order.
         meta: free-form JSON-serialisable metadata (scene name, encoder name, build settings).
+        collision_world: the occupancy grid and distance field of everything the scan saw, in the world frame
+            (docs/collision_world.md), or None: a version-1 memory, or a build without one.
     """
 
     objects: dict[str, ObjectNode] = field(default_factory=dict)
     elements: dict[str, ElementNode] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    collision_world: CollisionWorld | None = None
 
     def add_object(self, node: ObjectNode) -> ObjectNode:
         if node.id in self.objects or node.id in self.elements:
@@ -88,6 +92,9 @@ class SceneGraph:
                 raise GraphError(f"element stored under {key!r} has id {el.id!r}")
             if el.parent_id not in self.objects:
                 raise GraphError(f"element {el.id!r} points to a missing parent object {el.parent_id!r}")
+        if self.collision_world is not None and not isinstance(self.collision_world, CollisionWorld):
+            raise GraphError(f"collision_world must be a CollisionWorld or None, got "
+                             f"{type(self.collision_world).__name__}")
         return self
 
     def _check_feature_dim(self, node_id: str, feature: np.ndarray) -> None:
@@ -103,6 +110,7 @@ class SceneGraph:
             f"scene graph: {len(self.objects)} objects, {len(self.elements)} elements "
             f"({n_art} articulated, {n_int} discovered by interaction), feature dim {self.feature_dim}"
         ]
+        lines.append(f"  {collision_world_line(self.collision_world)}")
         for key in sorted(self.meta):
             value = self.meta[key]
             if isinstance(value, (str, int, float, bool)) and len(str(value)) <= SUMMARY_META_MAX_CHARS:
@@ -129,3 +137,15 @@ class SceneGraph:
                         f"mean quality {tr.quality.mean():.2f}, from {el.n_demonstrations} demonstration(s)"
                     )
         return "\n".join(lines)
+
+
+def collision_world_line(world: CollisionWorld | None) -> str:
+    """One line on a graph's collision world: grid shape, voxel size and the shares of each voxel state."""
+    if world is None:
+        return ("no collision world (a version-1 memory or a build without one: rebuild it to plan against the "
+                "whole scan)")
+    nx, ny, nz = world.shape
+    shares = world.fractions()
+    return (f"collision world: {nx} x {ny} x {nz} voxels of {world.voxel_size_m * 100:g} cm, occupied "
+            f"{shares['occupied']:.3f}, free {shares['free']:.3f}, unknown {shares['unknown']:.3f}"
+            + (" (unknown counts as an obstacle)" if world.unknown_is_occupied else " (unknown counts as free)"))

@@ -4,7 +4,11 @@ A memory file is one NumPy ``.npz`` archive (a zip) that needs no pickle:
 
 - member ``graph.json``: the structure as UTF-8 JSON (format name, version, nodes,
   edges, articulations, metadata), stored as a uint8 array;
-- one array member per point cloud, feature vector and trajectory, named in the JSON.
+- one array member per point cloud, feature vector and trajectory, named in the JSON;
+- (version 2) member ``world.state``: the collision world's voxel states, uint8 (nx, ny, nz), described by the
+  JSON's ``collision_world`` entry (origin, voxel size, unknown policy); its distance field is not stored.
+
+Version 1 files (no collision world) still load, with ``collision_world=None``; saving writes version 2.
 
 The loader reads the zip and the ``.npy`` headers itself, within the size limits below, so a
 hostile file costs no more memory than a real one; every problem is one ``MemoryFileError``.
@@ -31,13 +35,22 @@ import numpy as np
 from artisg.atomic import atomic_write
 from artisg.errors import GraphError, MemoryFileError
 from artisg.memory.articulation import Articulation, Trajectory
+from artisg.memory.collision_world import CollisionWorld, VoxelState, check_grid_shape
 from artisg.memory.nodes import ElementNode, ObjectNode, check_node_id
 from artisg.memory.scene_graph import SceneGraph
 from artisg.strict_json import JSONRefused, brief, loads_strict
 from artisg.transforms import QUAT_ORDER
 
 FORMAT_NAME = "artisg-graph"
-FORMAT_VERSION = 1
+# The version save_graph writes; version 2 added the collision world (docs/memory_format.md, "Versions").
+FORMAT_VERSION = 2
+# Versions load_graph reads: 1 (no collision world: loads with collision_world=None) and 2.
+READABLE_VERSIONS = (1, 2)
+# The member holding the collision world's voxel states, and the graph.json entry describing it.
+_WORLD_STATE_KEY = "world.state"
+_WORLD_ENTRY = "collision_world"
+# The state values the file's uint8 grid uses, by name (VoxelState): written, and checked on load.
+_WORLD_STATE_VALUES = {s.name.lower(): int(s.value) for s in VoxelState}
 _STRUCTURE_KEY = "graph.json"
 _NPY_SUFFIX = ".npy"
 
@@ -58,12 +71,18 @@ MAX_JSON_DEPTH = 64
 MAX_ARRAY_NDIM = 2
 # Room for a member's .npy header beside its data when save_graph checks sizes [bytes] (numpy writes 128).
 _NPY_HEADER_ALLOWANCE = 256
+# The longest .npy header the world's state member may have [bytes]: magic, version, length field and the
+# 65535 bytes of text a format 1.0 header can hold; its data is exactly the grid the JSON declares.
+_NPY_MAX_HEADER_BYTES = 10 + 2**16
+# The world's state member is 3-D (nx, ny, nz); every other array member at most MAX_ARRAY_NDIM.
+_WORLD_STATE_NDIM = 3
 # Library error messages quoted in ours are cut to this many characters (a forged header can be 10 kB).
 _MAX_DETAIL_CHARS = 200
 
 # (dtype kind, item sizes, words for messages) of the array members and of graph.json.
 _FLOAT_MEMBER = ("f", (2, 4, 8), "real floating point (float16, float32 or float64)")
 _BYTES_MEMBER = ("u", (1,), "uint8 (the UTF-8 bytes of the JSON)")
+_STATE_MEMBER = ("u", (1,), "uint8 (the collision world's voxel states)")
 # Compression methods np.savez and np.savez_compressed write; zipfile's others (bzip2, lzma) are refused.
 _ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate"}
 # What zipfile raises on damaged or crafted archives (bad CRC, bad deflate stream, bad headers and extra fields,
@@ -84,6 +103,8 @@ _JSON_TYPE_NAMES = {dict: "an object", list: "a list", str: "a string", bool: "a
                     float: "a number", type(None): "null"}
 
 ArrayReader = Callable[[str, str], np.ndarray]
+# Reads the world's state member: (member name, the (nx, ny, nz) the JSON declares, what for messages).
+StateReader = Callable[[str, tuple[int, int, int], str], np.ndarray]
 
 
 def save_graph(graph: SceneGraph, path: str | os.PathLike) -> Path:
@@ -141,7 +162,7 @@ def load_graph(path: str | os.PathLike) -> SceneGraph:
                     raise MemoryFileError(path, str(exc)) from None
                 _check_header(path, structure)
                 try:
-                    return _from_structure(structure, members.array)
+                    return _from_structure(structure, members.array, members.world_state)
                 except GraphError as exc:
                     raise MemoryFileError(path, f"inconsistent memory: {exc}") from None
     except OSError as exc:
@@ -230,6 +251,17 @@ class _Members:
             raise GraphError(f"{what}: array {brief(key)} is missing from the archive")
         return _npy_array(self.path, key, self._read(key, MAX_MEMBER_BYTES), _FLOAT_MEMBER)
 
+    def world_state(self, key: str, shape: tuple[int, int, int], what: str) -> np.ndarray:
+        """The uint8 state grid member `key` of the (already bounded) `shape` the JSON declares: its directory
+        entry may not promise more than that grid and a header, and its header must declare exactly it."""
+        if key not in self._infos:
+            raise GraphError(f"{what}: array {brief(key)} is missing from the archive")
+        limit = min(math.prod(shape) + _NPY_MAX_HEADER_BYTES, MAX_MEMBER_BYTES)
+        state = _npy_array(self.path, key, self._read(key, limit), _STATE_MEMBER, max_ndim=_WORLD_STATE_NDIM)
+        if state.shape != shape:
+            raise GraphError(f"{what}: array {brief(key)} has shape {state.shape}, graph.json declares {shape}")
+        return state
+
     def _read(self, key: str, limit: int) -> bytes:
         info = self._infos[key]
         name = brief(info.filename)
@@ -257,7 +289,8 @@ class _Members:
         return data
 
 
-def _npy_array(path: Path, key: str, data: bytes, allowed: tuple[str, tuple[int, ...], str]) -> np.ndarray:
+def _npy_array(path: Path, key: str, data: bytes, allowed: tuple[str, tuple[int, ...], str],
+               max_ndim: int = MAX_ARRAY_NDIM) -> np.ndarray:
     """Parse the .npy bytes of member `key`; its header must describe exactly the data that follows it."""
     name = brief(key + _NPY_SUFFIX)
     fp = io.BytesIO(data)
@@ -278,8 +311,8 @@ def _npy_array(path: Path, key: str, data: bytes, allowed: tuple[str, tuple[int,
         raise MemoryFileError(path, f"member {name} holds pickled (object) data; memory files hold plain arrays")
     if dtype.kind != kind or dtype.itemsize not in itemsizes or dtype.shape:
         raise MemoryFileError(path, f"member {name} has dtype {brief(str(dtype))}; allowed: {words}")
-    if len(shape) > MAX_ARRAY_NDIM or not all(not isinstance(d, bool) and d >= 0 for d in shape):
-        raise MemoryFileError(path, f"member {name} has shape {brief(shape)}; allowed: at most {MAX_ARRAY_NDIM} "
+    if len(shape) > max_ndim or not all(not isinstance(d, bool) and d >= 0 for d in shape):
+        raise MemoryFileError(path, f"member {name} has shape {brief(shape)}; allowed: at most {max_ndim} "
                                     "dimensions, none negative")
     count = math.prod(shape)
     offset = fp.tell()
@@ -308,10 +341,11 @@ def _check_header(path: Path, structure: dict) -> None:
     if structure.get("format") != FORMAT_NAME:
         raise MemoryFileError(path, f"format is {brief(structure.get('format'))}, expected {FORMAT_NAME!r}")
     version = structure.get("version")
-    if type(version) is not int or version != FORMAT_VERSION:
+    if type(version) is not int or version not in READABLE_VERSIONS:
+        newer = " (written by a newer ArtiSG?)" if type(version) is int and version > FORMAT_VERSION else ""
         raise MemoryFileError(
-            path, f"format version {brief(version)} is not supported (this ArtiSG reads version {FORMAT_VERSION}, "
-                  "an integer)"
+            path, f"format version {brief(version)} is not supported{newer}: this ArtiSG reads versions "
+                  f"{' and '.join(map(str, READABLE_VERSIONS))}, integers"
         )
     if structure.get("quaternion_order") != QUAT_ORDER:
         raise MemoryFileError(
@@ -375,7 +409,18 @@ def _to_structure(graph: SceneGraph) -> tuple[dict, dict[str, np.ndarray]]:
         "objects": objects,
         "elements": elements,
         "edges": [{"element": el, "object": ob} for el, ob in graph.edges],
+        _WORLD_ENTRY: None,
     }
+    world = graph.collision_world
+    if world is not None:
+        structure[_WORLD_ENTRY] = {
+            "state": put(_WORLD_STATE_KEY, world.state_grid),
+            "shape": list(world.shape),
+            "states": dict(_WORLD_STATE_VALUES),
+            "origin_m": world.origin_m.tolist(),
+            "voxel_size_m": world.voxel_size_m,
+            "unknown_is_occupied": world.unknown_is_occupied,
+        }
     return structure, arrays
 
 
@@ -410,11 +455,17 @@ def _check_savable(text: bytes, arrays: dict[str, np.ndarray]) -> None:
                              f"at most {MAX_ARRAY_NDIM}-D")
         return value
 
-    _from_structure(_parse_structure(text), array)
+    def world_state(key: str, shape: tuple[int, int, int], what: str) -> np.ndarray:
+        value = arrays[key]
+        if value.dtype != np.uint8 or value.shape != shape:
+            raise GraphError(f"{what} has dtype {value.dtype} and shape {value.shape}; allowed: uint8 {shape}")
+        return value
+
+    _from_structure(_parse_structure(text), array, world_state)
 
 
-def _from_structure(structure: dict, array: ArrayReader) -> SceneGraph:
-    graph = SceneGraph(meta=_meta(structure))
+def _from_structure(structure: dict, array: ArrayReader, world_state: StateReader) -> SceneGraph:
+    graph = SceneGraph(meta=_meta(structure), collision_world=_collision_world(structure, world_state))
     for i, entry in enumerate(_list(structure, "objects")):
         graph.add_object(_object_node(_object(entry, f"objects[{i}]"), f"objects[{i}]", array))
     parents = _parents(structure)
@@ -433,6 +484,39 @@ def _from_structure(structure: dict, array: ArrayReader) -> SceneGraph:
     if extra:
         raise GraphError(f"dangling edge: missing element(s) {brief(sorted(extra))}")
     return graph.validate()
+
+
+def _collision_world(structure: dict, world_state: StateReader) -> CollisionWorld | None:
+    """The collision world the structure describes: None in a version-1 file or where the entry is null.
+
+    The entry's shape is bounded (check_grid_shape) before its member is read; the world's own checks
+    (CollisionWorld.from_arrays, GraphError) follow. Its distance field is computed on first use."""
+    if structure.get("version") == 1:
+        if _WORLD_ENTRY in structure:
+            raise GraphError(f"{_WORLD_ENTRY!r} is an entry of format version 2; this file says version 1")
+        return None
+    entry = _required(structure, _WORLD_ENTRY, "graph.json (format version 2)")
+    if entry is None:
+        return None
+    where = _WORLD_ENTRY
+    entry = _object(entry, where)
+    key = _string(_required(entry, "state", where), f"{where} state")
+    shape_list = _required(entry, "shape", where)
+    if not isinstance(shape_list, list) or len(shape_list) != 3 or any(type(n) is not int for n in shape_list):
+        raise GraphError(f"{where} shape must be a list of 3 integers (nx, ny, nz), got {brief(shape_list)}")
+    shape = check_grid_shape(tuple(shape_list))
+    states = _required(entry, "states", where)
+    if states != _WORLD_STATE_VALUES or any(type(v) is not int for v in _object(states, f"{where} states").values()):
+        raise GraphError(f"{where} states must be {_WORLD_STATE_VALUES} (VoxelState), got {brief(states)}")
+    origin = _numbers(_required(entry, "origin_m", where), f"{where} origin_m", 3)
+    size = _number(_required(entry, "voxel_size_m", where), f"{where} voxel_size_m")
+    flag = _required(entry, "unknown_is_occupied", where)
+    if type(flag) is not bool:
+        raise GraphError(f"{where} unknown_is_occupied must be true or false, got {brief(flag)}")
+    state = world_state(key, shape, f"{where} state")
+    return CollisionWorld.from_arrays({"state": state, "origin_m": np.array(origin, np.float64),
+                                       "voxel_size_m": np.array(size, np.float64),
+                                       "unknown_is_occupied": np.array(flag)})
 
 
 def _object_node(entry: dict, where: str, array: ArrayReader) -> ObjectNode:
