@@ -7,6 +7,9 @@ from artisg.cli.run_record import add_record_options
 from artisg.errors import InputError
 
 METHODS = ("memory", "static", "pull")
+# Case sets of `rollouts --seed` (artisg.eval.rollouts.MAX_CASE_SET_SEED, set S draws scene seeds 1000 S..1000 S+999;
+# not imported: the eval modules load numpy; a test keeps them equal).
+ROLLOUT_CASE_SETS_MAX = 2**32 // 1000 - 1
 
 
 def add_parser(verbs) -> None:
@@ -15,7 +18,10 @@ def add_parser(verbs) -> None:
                                      "demonstrate each once, and let every method open it on the simulated Franka.")
     p.add_argument("--n", type=arguments.int_in(1, arguments.CASES_MAX), default=100, help="number of cases (default 100)")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated: memory,static,pull (default all)")
-    p.add_argument("--seed", type=arguments.seed, default=0, help="fixes the case set (default 0)")
+    p.add_argument("--seed", type=arguments.int_in(0, ROLLOUT_CASE_SETS_MAX), default=0, metavar="S",
+                   help="case set: S draws its scenes, and with them its demonstrations, from scene seeds 1000*S "
+                        "to 1000*S+999 (default 0, the development set; scene seeds 7000 and up, S >= 7, are "
+                        "reserved for evaluation by others)")
     p.add_argument("--workers", type=arguments.workers, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(p)

@@ -8,6 +8,11 @@ retrieval is measured by Table I's R@k): "memory" follows the demonstration, "st
 appearance (artisg.baselines.static_inference), "pull" pulls straight back. All methods are
 held to the same target opening: the one the demonstration showed.
 
+Case set S (``--seed S``) draws its scenes from its own block of scene seeds,
+[SCENE_SEEDS_PER_SET * S, SCENE_SEEDS_PER_SET * S + SCENE_SEEDS_PER_SET - 1]; every seeded draw
+of a case (the scan, the demonstration, the executor's) is seeded by its scene seed, so a new set
+also draws other demonstrations. Set 0 is the development set.
+
 The paper's deceptive cases (Fig. 6) are in every case set of 3 or more: a microwave with no
 visible handle (its door is pulled at the edge), a flip-down box that looks like a drawer, and a
 cabinet with a knob, which does not show on which side the door hinges.
@@ -35,6 +40,11 @@ TURN_IN_PLACE_M = 0.05  # an element this close to its joint axis turns in place
 SCAN_FRAMES = 80
 SCENE_FAMILIES = ("kitchen", "pantry", "tabletop")
 MAX_SEED_TRIES = 50
+# Scene seeds of one case set: set S draws from [1000 S, 1000 S + 999] (set 0: seeds 0..999, the development range
+# rollouts always drew from; 100 cases search about 40 scenes, so a set holds thousands of cases).
+SCENE_SEEDS_PER_SET = 1000
+# The largest case set: its last scene seed, 1000 S + 999, stays within scene seeds' 0..2**32-1.
+MAX_CASE_SET_SEED = 2**32 // SCENE_SEEDS_PER_SET - 1
 Z95 = 1.959964
 
 
@@ -80,18 +90,27 @@ def _group(kind: str, label: str) -> str:
 
 def rollout_cases(n: int, seed: int = 0) -> list[RolloutCase]:
     """`n` seeded cases from kitchen, pantry and tabletop scenes, cycling through the kinds (a shuffled
-    order, the deceptive ones first); each case is one element of one scene."""
+    order, the deceptive ones first); each case is one element of one scene.
+
+    Case set `seed` (S) draws its scene seeds from its block (`scene_seed_block`): from a seeded
+    start in the block upwards, wrapping round to the block's first seed; a set that needs more
+    scenes than its block holds raises InputError. Set 0 is the set rollouts always drew (the same
+    cases while they fit in seeds 0..999, i.e. up to about two thousand). The demonstrations
+    shift with the scenes: run_case seeds build_memory (scan and demonstration draws) and the
+    executor with the case's scene seed."""
     from artisg.sim.scene import build_scene
 
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InputError(f"number of rollouts must be an integer >= 1, got {n!r}")
+    first, last = scene_seed_block(seed)
     rng = np.random.default_rng(seed)
     others = [k for k in KINDS if k not in ("microwave", "flip_box")]
     order = ["microwave", "flip_box", "cabinet_knob"] + [str(k) for k in rng.permutation(others)]
     pool: dict[str, list[tuple]] = {}
     used: set[tuple] = set()
     cases: list[RolloutCase] = []
-    scene_seed = int(rng.integers(0, 1000))
+    start = int(rng.integers(0, SCENE_SEEDS_PER_SET))  # the first scene searched: first + start
+    searched = 0  # scene seeds of the block searched so far
     i = 0
     while len(cases) < n:
         group = order[i % len(order)]
@@ -99,11 +118,15 @@ def rollout_cases(n: int, seed: int = 0) -> list[RolloutCase]:
         while not [c for c in pool.get(group, []) if c[:3] not in used]:
             if tries == MAX_SEED_TRIES:
                 raise InputError(f"no {group} case in {MAX_SEED_TRIES} more scene seeds")
+            if searched == SCENE_SEEDS_PER_SET:
+                raise InputError(f"case set {seed} ran out of scene seeds: {n} cases need more than its "
+                                 f"{first}..{last} hold (no {group} case left); ask for fewer")
+            scene_seed = first + (start + searched) % SCENE_SEEDS_PER_SET
             family = SCENE_FAMILIES[scene_seed % len(SCENE_FAMILIES)]
             for obj, e in _openers(build_scene(family, seed=scene_seed)):
                 pool.setdefault(_group(obj.kind, e.label), []).append((family, scene_seed, e.id, obj.kind, e.label,
                                                                         obj.label))
-            scene_seed += 1
+            searched += 1
             tries += 1
         options = [c for c in pool[group] if c[:3] not in used]
         family, sseed, eid, kind, label, obj_label = options[int(rng.integers(len(options)))]
@@ -111,6 +134,14 @@ def rollout_cases(n: int, seed: int = 0) -> list[RolloutCase]:
         cases.append(RolloutCase(len(cases), family, sseed, eid, kind, label, obj_label, DECEPTIVE.get(group)))
         i += 1
     return cases
+
+
+def scene_seed_block(seed: int) -> tuple[int, int]:
+    """The first and last scene seed case set `seed` draws from: SCENE_SEEDS_PER_SET * seed and the block's end."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_CASE_SET_SEED:
+        raise InputError(f"the case-set seed must be an integer in 0..{MAX_CASE_SET_SEED}, got {seed!r}")
+    first = int(seed) * SCENE_SEEDS_PER_SET
+    return first, first + SCENE_SEEDS_PER_SET - 1
 
 
 def run_case(case: RolloutCase, methods: Sequence[str] = METHODS, scan_frames: int = SCAN_FRAMES) -> dict:
@@ -188,7 +219,8 @@ def _rate(results: list[dict]) -> dict:
 
 def run_rollouts(n: int, *, methods: Sequence[str] = METHODS, seed: int = 0, workers: int = 1,
                  scan_frames: int = SCAN_FRAMES, progress: bool = True) -> dict:
-    """Run `n` cases; {"settings", "methods": {name: {"n", "successes", "success_rate", "ci95", "by_kind"}}, "cases"}."""
+    """Run `n` cases of case set `seed` (rollout_cases); {"settings", "methods": {name: {"n", "successes",
+    "success_rate", "ci95", "by_kind"}}, "cases"}; settings' "scene_seed_block" is the set's [first, last] scene seed."""
     for m in methods:
         if m not in METHODS:
             raise InputError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
@@ -204,7 +236,8 @@ def run_rollouts(n: int, *, methods: Sequence[str] = METHODS, seed: int = 0, wor
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
             it = pool.map(_run_case_args, args)
             rows = list(progress_bar(it, total=len(args), label="rollouts", enabled=progress))
-    report = {"settings": {"n": n, "seed": seed, "methods": list(methods), "scan_frames": scan_frames,
+    report = {"settings": {"n": n, "seed": seed, "scene_seed_block": list(scene_seed_block(seed)),
+                           "methods": list(methods), "scan_frames": scan_frames,
                            "success": "the joint reaches 80 % of the demonstrated opening"},
               "methods": {}, "cases": rows}
     for m in methods:
