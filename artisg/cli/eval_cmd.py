@@ -14,6 +14,9 @@ PAPER_ROWS = {
     "real-world, with human": {"R": 88.5, "P": 51.6, "F1": 65.2, "R@1": 79.8, "R@5": 89.3},
     "simulation": {"R": 78.6, "P": 70.4, "F1": 74.2, "R@1": 59.0, "R@5": 73.2},
 }
+# Case sets of `eval graph --seed` (artisg.eval.graph_suite.MAX_CASE_SET_SEED, set S runs scene seeds 1000 S + each
+# of --seeds; not imported: the suite loads mujoco and numpy; a test keeps them equal).
+GRAPH_CASE_SETS_MAX = 2**32 // 1000 - 1
 
 
 def add_parser(verbs) -> None:
@@ -22,7 +25,12 @@ def add_parser(verbs) -> None:
     sub.required = True
     g = sub.add_parser("graph", help="scan, build and score seeded scenes (element P/R/F1, query R@1/R@5)")
     g.add_argument("--scenes", nargs="+", default=["kitchen", "pantry", "tabletop"], help="scene families")
-    g.add_argument("--seeds", nargs="+", type=arguments.seed, default=[0, 1], help="scene seeds (default 0 1)")
+    g.add_argument("--seeds", nargs="+", type=arguments.seed, default=[0, 1],
+                   help="scene seeds (default 0 1); with --seed S > 0, offsets 0..999 in the case set's scene seeds")
+    g.add_argument("--seed", type=arguments.int_in(0, GRAPH_CASE_SETS_MAX), default=0, metavar="S",
+                   help="case set: S > 0 runs scene seeds 1000*S + each of --seeds, and with them other "
+                        "demonstrations (default 0: --seeds as given, 0 1 the development set; scene seeds 7000 "
+                        "and up, S >= 7, are reserved for evaluation by others)")
     g.add_argument("--variants", nargs="+", default=None,
                    help="artisg (label segmenter, top-k), no_topk (random frames), geometric (label-free segmenter), "
                         "human (artisg refined with one demonstration per articulated element; slow) "
@@ -70,7 +78,7 @@ def _check_choices(option: str, noun: str, given, allowed) -> None:
 def _graph(args) -> int:
     from artisg.cli.main import print_json
     from artisg.cli.scene_cmd import check_scene_name
-    from artisg.eval.graph_suite import DEFAULT_VARIANTS, VARIANTS, run_graph_suite
+    from artisg.eval.graph_suite import DEFAULT_VARIANTS, VARIANTS, case_set_seeds, run_graph_suite
     from artisg.features.text_encoder import ENCODERS
     from artisg.sim.sensor_noise import NOISE_PRESETS
 
@@ -83,13 +91,17 @@ def _graph(args) -> int:
     _check_choices("--encoder", "encoder", [args.encoder], list(ENCODERS))
     if args.work_dir is not None and not os.path.isdir(args.work_dir):
         raise InputError(f"--work-dir {args.work_dir} is not an existing folder")
+    try:
+        case_set_seeds(args.seeds, args.seed)
+    except InputError as exc:
+        raise InputError(f"--seeds: {exc}") from None
     from artisg.cli.run_record import finish_run, open_run
     from artisg.recording.eval import record_graph_eval
 
     run, recorder = open_run(args, "eval-graph")
     report = run_graph_suite(args.scenes, args.seeds, variants=variants, n_frames=args.frames, noise=args.noise,
                              k=args.k, encoder=args.encoder, demo_fps=args.demo_fps, demo_open_s=args.demo_open_s,
-                             work_dir=args.work_dir, progress=not args.json)
+                             work_dir=args.work_dir, case_set=args.seed, progress=not args.json)
     record_graph_eval(recorder, report)
     e, q = report["elements"], report["queries"]
     finish_run(run, report, summary=f"{len(report['cases'])} scene(s), {report['variant']}: elements R "

@@ -1,5 +1,10 @@
 """The scene-graph benchmark of the paper's Tables I/II: scan, build and score seeded scenes, with ablations
-and the "with human" row (the static build refined with one demonstration per articulated element)."""
+and the "with human" row (the static build refined with one demonstration per articulated element).
+
+Case set S (``--seed S``) runs scene seeds SCENE_SEEDS_PER_SET * S + each of the given seeds (0..999
+for S > 0: the set's own block); the scan, the build, the queries and the "human" variant's
+demonstrations are all seeded by the scene seed, so a new set also draws other demonstrations.
+Set 0, the default, runs the given seeds as they are (the development set: seeds 0 and 1)."""
 
 from __future__ import annotations
 
@@ -48,6 +53,12 @@ TOP_N = 5
 TURN_IN_PLACE_M = 0.02
 # Samples per metre along each side of an inconspicuous element's box geom.
 HIDDEN_SAMPLES_PER_M = 200
+# Scene seeds of one case set, as artisg.eval.rollouts': set S > 0 runs 1000 S + each seed in 0..999.
+SCENE_SEEDS_PER_SET = 1000
+# Scene seeds' range (a scene seed is numpy's, stored in JSON and printed; artisg.cli.arguments.SEED_MAX).
+SCENE_SEED_MAX = 2**32 - 1
+# The largest case set: its last scene seed, 1000 S + 999, stays within SCENE_SEED_MAX.
+MAX_CASE_SET_SEED = (SCENE_SEED_MAX + 1) // SCENE_SEEDS_PER_SET - 1
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,22 @@ class SuiteSettings:
     object_tolerance_m: float = OBJECT_TOLERANCE_M
     demo_fps: float = DEFAULT_FPS
     demo_open_s: float | None = None
+    case_set: int = 0
+
+
+def case_set_seeds(seeds: Sequence[int], case_set: int = 0) -> tuple[int, ...]:
+    """The scene seeds case set `case_set` runs for `seeds`: for set 0 the seeds themselves (any scene seed, as
+    before sets existed); for set S > 0, SCENE_SEEDS_PER_SET * S + each seed, the seeds being offsets
+    0..SCENE_SEEDS_PER_SET-1 in the set's block (a larger one would run another set's scenes)."""
+    if isinstance(case_set, bool) or not isinstance(case_set, (int, np.integer)) or not 0 <= case_set <= MAX_CASE_SET_SEED:
+        raise InputError(f"the case-set seed must be an integer in 0..{MAX_CASE_SET_SEED}, got {case_set!r}")
+    hi = SCENE_SEED_MAX if case_set == 0 else SCENE_SEEDS_PER_SET - 1
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 0 <= s <= hi:
+            where = "" if case_set == 0 else f" (with case set {case_set}: offsets in its scene seeds " \
+                f"{SCENE_SEEDS_PER_SET * case_set}..{SCENE_SEEDS_PER_SET * case_set + SCENE_SEEDS_PER_SET - 1})"
+            raise InputError(f"scene seeds must be integers in 0..{hi}{where}, got {s!r}")
+    return tuple(SCENE_SEEDS_PER_SET * int(case_set) + int(s) for s in seeds)
 
 
 def element_action(scene: SimScene, truth: SceneTruth, element_id: str) -> str | None:
@@ -163,7 +190,7 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
                     variants: Sequence[str] = DEFAULT_VARIANTS, n_frames: int = 120, noise: str = "default",
                     k: int = 5, encoder: str = "minilm", demo_fps: float = DEFAULT_FPS,
                     demo_open_s: float | None = None, work_dir: str | Path | None = None,
-                    progress: bool = True) -> dict:
+                    case_set: int = 0, progress: bool = True) -> dict:
     """Scan, build and evaluate every (scene, seed) with every variant; return the report (docs/cli.md keys).
 
     Counting: element recall/precision/F1 at IoU > 0 on EVAL_VOXEL_M voxels, summed over all
@@ -178,15 +205,21 @@ def run_graph_suite(scenes: Sequence[str] = DEFAULT_SCENES, seeds: Sequence[int]
     from the rendered folders only. With `work_dir` the scans and demonstrations are kept
     there (default: a temporary folder), and demonstration folders already there for the
     same scene, seed, rate and duration are reused.
+
+    `case_set` (the CLI's --seed S) shifts the scenes to scene seeds case_set_seeds(seeds, S); the
+    scan, build, query and demonstration draws are seeded by the scene seed and shift with it. The
+    report's settings "seeds" and the cases' "seed" are the scene seeds run.
     """
     for v in variants:
         if v not in VARIANTS:
             raise InputError(f"variant {v!r} is not one of {', '.join(VARIANTS)}")
     if not scenes or not seeds:
         raise InputError("need at least one scene and one seed")
+    scene_seeds = case_set_seeds(seeds, case_set)
     text_encoder = get_encoder(encoder)
-    settings = SuiteSettings(tuple(scenes), tuple(int(s) for s in seeds), tuple(variants), int(n_frames), noise, int(k),
-                             text_encoder.name, demo_fps=float(demo_fps), demo_open_s=demo_open_s)
+    settings = SuiteSettings(tuple(scenes), scene_seeds, tuple(variants), int(n_frames), noise, int(k),
+                             text_encoder.name, demo_fps=float(demo_fps), demo_open_s=demo_open_s,
+                             case_set=int(case_set))
     totals = {v: {"vis": [0, 0, 0], "all": [0, 0, 0], "q1": [], "q5": [], "obj": [0, 0, 0], "build_s": 0.0}
               for v in variants}
     cases = []
