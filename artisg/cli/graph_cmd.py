@@ -7,7 +7,7 @@ def add_parser(verbs) -> None:
     graph = verbs.add_parser("graph", help="inspect a scene-graph memory file")
     sub = graph.add_subparsers(dest="graph_verb", metavar="SUBCOMMAND")
     sub.required = True
-    show = sub.add_parser("show", help="print a summary: nodes, elements per object, articulations")
+    show = sub.add_parser("show", help="print a summary: nodes, elements per object, articulations, collision world")
     show.add_argument("file", help="memory file (.npz) written by artisg")
     show.add_argument("--json", action="store_true", help="print one JSON document")
     show.set_defaults(run=_show)
@@ -50,4 +50,19 @@ def graph_document(graph) -> dict:
                 }
             elements.append(entry)
         objects.append({"id": obj.id, "label": obj.label, "n_points": int(len(obj.points)), "elements": elements})
-    return {"meta": graph.meta, "feature_dim": graph.feature_dim, "objects": objects}
+    return {"meta": graph.meta, "feature_dim": graph.feature_dim, "objects": objects,
+            "collision_world": collision_world_document(graph.collision_world)}
+
+
+# Voxel-state shares in the JSON view are rounded to this many digits (one voxel in a million).
+FRACTION_DIGITS = 6
+
+
+def collision_world_document(world) -> dict | None:
+    """The JSON view of a graph's collision world (None without one): grid shape, voxel size [m], origin
+    [m] (world frame), unknown policy and voxel-state shares."""
+    if world is None:
+        return None
+    return {"shape": list(world.shape), "voxel_size_m": world.voxel_size_m, "origin_m": world.origin_m.tolist(),
+            "unknown_is_occupied": world.unknown_is_occupied,
+            "fractions": {k: round(v, FRACTION_DIGITS) for k, v in world.fractions().items()}}

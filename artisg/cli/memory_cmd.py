@@ -49,6 +49,7 @@ def _memory(args) -> int:
     from artisg.cli.graph_cmd import graph_document
     from artisg.cli.run_record import finish_run, open_run
     from artisg.memory import save_graph
+    from artisg.memory.scene_graph import collision_world_line
     from artisg.recording.graph import record_graph
     from artisg.recording.refine import record_refinement
     from artisg.sim.memory_builder import build_memory
@@ -83,4 +84,5 @@ def _memory(args) -> int:
     print(f"wrote {args.out}: {len(g.objects)} objects, {len(g.elements)} elements ({n_int} discovered by "
           f"interaction) in {sum(result.timings_s.values()):.0f} s"
           + ("" if result.work_dir is None else f"; folders in {result.work_dir}"))
+    print(collision_world_line(g.collision_world, g.meta.get("collision_world")))
     return 0

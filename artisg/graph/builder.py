@@ -1,4 +1,5 @@
-"""Functional scene graph initialisation from a posed RGB-D scan (paper IV-A): objects, top-k frames, elements."""
+"""Functional scene graph initialisation from a posed RGB-D scan (paper IV-A): objects, top-k frames, elements,
+and the scene's collision world (docs/collision_world.md)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import cv2
 import numpy as np
 
 from artisg.errors import InputError, TaskFailedError
+from artisg.graph.collision_world import CollisionWorldParams, build_collision_world
 from artisg.graph.denoise import DenoiseParams, denoise_instance
 from artisg.graph.element_detector import ELEMENT_LABELS, DepthRegionDetector, ElementDetector
 from artisg.graph.element_fusion import ElementFusionParams, ElementObservation, FusedElement, fuse_observations
@@ -64,6 +66,8 @@ class BuildParams:
             radius [m], mask the crop's depth (fills the holes an element's own occlusion leaves).
         prompts: element labels to look for.
         fusion: merging element observations across views.
+        collision_world: how the scan is carved into the graph's collision world (everything the scan saw,
+            objects or not; docs/collision_world.md), or None to build none.
     """
 
     fusion_voxel_m: float = 0.01
@@ -79,6 +83,7 @@ class BuildParams:
     footprint_close_m: float = 0.03
     prompts: tuple[str, ...] = ELEMENT_LABELS
     fusion: ElementFusionParams = field(default_factory=ElementFusionParams)
+    collision_world: CollisionWorldParams | None = field(default_factory=CollisionWorldParams)
 
     def __post_init__(self):
         for name in ("fusion_voxel_m", "max_depth_m", "object_voxel_m", "footprint_close_m"):
@@ -88,6 +93,9 @@ class BuildParams:
             raise InputError("BuildParams: pixel_stride and score_points must be >= 1, crop_margin_px >= 0")
         if not self.prompts:
             raise InputError("BuildParams.prompts must name at least one element label")
+        if self.collision_world is not None and not isinstance(self.collision_world, CollisionWorldParams):
+            raise InputError(f"BuildParams.collision_world must be CollisionWorldParams or None, got "
+                             f"{type(self.collision_world).__name__}")
 
 
 def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detector: ElementDetector | None = None,
@@ -103,6 +111,8 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
        ablation, drawn with `rng`).
     3. Crop each kept frame to the object, detect elements (`detector`), lift the masks to 3D
        and merge them across views; an element's parent is the object whose crop it came from.
+    4. Carve the scan's depths into the collision world (`params.collision_world`; skipped when None):
+       occupied, free and unknown voxels of everything the scan saw (artisg.graph.collision_world).
 
     Args:
         scan: a loaded scan.
@@ -117,7 +127,10 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
         progress: draw progress bars on stderr.
 
     Returns:
-        A validated SceneGraph with at least one object; ``meta`` records the settings and per-stage times [s].
+        A validated SceneGraph with at least one object and its ``collision_world``; ``meta`` records the
+        settings, per-stage times [s] and the world's grid and voxel-state shares (``meta["collision_world"]``;
+        where the scan cannot be carved, e.g. it spans more voxels than a world may have, the graph has no
+        world and that entry says why).
 
     Raises:
         ScanError: the scan gives no object (no depth readings, or none the segmenter keeps): a graph
@@ -263,8 +276,29 @@ def build_graph(scan: Scan, *, segmenter: InstanceSegmenter | None = None, detec
         t0 = time.perf_counter()
         graph.meta["anchor"] = scan_anchor_meta(scan, progress=progress)
         timing["anchor"] = time.perf_counter() - t0
+    if params.collision_world is not None:
+        t0 = time.perf_counter()
+        graph.collision_world, graph.meta["collision_world"] = _collision_world(scan, params.collision_world)
+        timing["collision_world"] = time.perf_counter() - t0
     graph.meta["timing_s"] = {name: round(v, 4) for name, v in timing.items()}
     return graph.validate()
+
+
+# Voxel-state shares in meta are rounded to this many digits (one voxel in a million).
+_FRACTION_DIGITS = 6
+
+
+def _collision_world(scan: Scan, params: CollisionWorldParams):
+    """(the scan's collision world or None, its meta entry: the parameters, grid and voxel-state shares, or
+    why the scan could not be carved)."""
+    entry = {"params": asdict(params)}
+    try:
+        world = build_collision_world(scan, params)
+    except InputError as exc:  # a scan too large for a world (or without readings): the graph still holds
+        return None, {**entry, "error": str(exc)}
+    entry.update(shape=list(world.shape), origin_m=world.origin_m.tolist(), voxel_size_m=world.voxel_size_m,
+                 fractions={k: round(v, _FRACTION_DIGITS) for k, v in world.fractions().items()})
+    return world, entry
 
 
 def scan_anchor_meta(scan, progress: bool = False) -> dict:

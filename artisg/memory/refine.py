@@ -215,13 +215,17 @@ def refine_graph(graph: SceneGraph, demos: Sequence[DemonstrationEvidence], para
         encoder: text encoder; must be the one the graph was embedded with.
 
     Returns:
-        (the refined graph, one RefineDecision per demonstration in order).
+        (the refined graph, one RefineDecision per demonstration in order). The refined graph keeps the
+        static graph's ``collision_world`` (the same object: it is immutable).
 
     Raises:
         InputError: a demonstration must create a node but the graph has no object with
             points; or ``encoder`` is not the graph's.
     """
     out = copy.deepcopy(graph).validate()
+    # The scan's collision world is the static map, which demonstrations do not change; it is immutable, so the
+    # refined graph shares it rather than copying the grid (CollisionWorld.__deepcopy__ returns it too).
+    out.collision_world = graph.collision_world
     demos = list(demos)
     for d in demos:
         if not isinstance(d, DemonstrationEvidence):

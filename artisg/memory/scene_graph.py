@@ -12,6 +12,8 @@ from artisg.memory.nodes import ElementNode, ObjectNode
 
 # Metadata values longer than this (and nested ones) are left out of the summary; --json has them all.
 SUMMARY_META_MAX_CHARS = 80
+# A build's error about the collision world is cut to this many characters in the summary's one line.
+SUMMARY_ERROR_MAX_CHARS = 200
 
 
 @dataclass
@@ -110,7 +112,7 @@ class SceneGraph:
             f"scene graph: {len(self.objects)} objects, {len(self.elements)} elements "
             f"({n_art} articulated, {n_int} discovered by interaction), feature dim {self.feature_dim}"
         ]
-        lines.append(f"  {collision_world_line(self.collision_world)}")
+        lines.append(f"  {collision_world_line(self.collision_world, self.meta.get('collision_world'))}")
         for key in sorted(self.meta):
             value = self.meta[key]
             if isinstance(value, (str, int, float, bool)) and len(str(value)) <= SUMMARY_META_MAX_CHARS:
@@ -139,8 +141,15 @@ class SceneGraph:
         return "\n".join(lines)
 
 
-def collision_world_line(world: CollisionWorld | None) -> str:
-    """One line on a graph's collision world: grid shape, voxel size and the shares of each voxel state."""
+def collision_world_line(world: CollisionWorld | None, built: dict | None = None) -> str:
+    """One line on a graph's collision world: grid shape, voxel size and the shares of each voxel state; without
+    one, why not (the build's ``meta["collision_world"]`` entry `built` records an error where it failed)."""
+    error = built.get("error") if isinstance(built, dict) else None
+    if world is None and isinstance(error, str):
+        text = " ".join(error.split())
+        if len(text) > SUMMARY_ERROR_MAX_CHARS:
+            text = text[:SUMMARY_ERROR_MAX_CHARS] + "..."
+        return f"no collision world: the build could not carve the scan ({text})"
     if world is None:
         return ("no collision world (a version-1 memory or a build without one: rebuild it to plan against the "
                 "whole scan)")
