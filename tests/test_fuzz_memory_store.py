@@ -1,8 +1,9 @@
 """Property tests of load_graph on mutated memory files: each loads, or raises MemoryFileError; nothing else.
 
-Every test starts from one valid saved memory (conftest.make_graph) and damages it: raw bytes, zip headers,
-graph.json values and text, array members of other dtypes and shapes, forged .npy headers. Seeded
-(derandomize) so a run is repeatable.
+Every test starts from one valid saved memory (conftest.make_graph with a small collision world, so that the
+format-2 world member and its graph.json entry are in the corpus) and damages it: raw bytes, zip headers,
+graph.json values and text, array members of other dtypes and shapes, forged .npy headers, the world's state
+grid replaced by other uint8 grids. Seeded (derandomize) so a run is repeatable.
 """
 
 import io
@@ -19,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes, arrays
 
 from artisg.errors import MemoryFileError
-from artisg.memory import load_graph, save_graph
+from artisg.memory import CollisionWorld, VoxelState, load_graph, save_graph
 
 FUZZ = dict(derandomize=True, deadline=None, database=None, print_blob=False,
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
@@ -48,9 +49,28 @@ class Memory:
         self.structure = json.loads(self.arrays["graph.json"].tobytes().decode())
 
 
+# The corpus memory's collision world: a grid this small keeps every load cheap; seeded states of all three kinds.
+WORLD_SHAPE = (6, 5, 4)
+WORLD_SEED = 0
+WORLD_VOXEL_M = 0.05
+WORLD_ORIGIN_M = (-0.15, -0.1, -0.05)
+WORLD_MEMBER = "world.state"
+
+
+def corpus_graph():
+    g = make_graph()
+    states = np.random.default_rng(WORLD_SEED).integers(0, len(VoxelState), WORLD_SHAPE).astype(np.uint8)
+    g.collision_world = CollisionWorld.from_states(WORLD_ORIGIN_M, WORLD_VOXEL_M, states)
+    return g
+
+
 @pytest.fixture(scope="module")
 def memory(tmp_path_factory):
-    return Memory(save_graph(make_graph(), tmp_path_factory.mktemp("valid") / "valid.npz"))
+    path = save_graph(corpus_graph(), tmp_path_factory.mktemp("valid") / "valid.npz")
+    assert load_graph(path).collision_world.shape == WORLD_SHAPE
+    m = Memory(path)
+    assert WORLD_MEMBER in m.arrays and m.structure["collision_world"]["state"] == WORLD_MEMBER
+    return m
 
 
 @pytest.fixture(scope="module")
@@ -325,3 +345,32 @@ def test_forged_sizes_allocate_nothing_big(memory, scratch, data):
     finally:
         tracemalloc.stop()
     assert peak < FORGED_PEAK_BYTES, peak
+
+
+# --- the collision world's state grid ------------------------------------------------------------------------
+
+# Sides of the replacement grids and of the shapes graph.json declares: 0 and 1 are below the minimum of 2.
+world_sides = st.integers(0, 8)
+
+
+@settings(**FUZZ, max_examples=N_EXAMPLES)
+@given(data=st.data())
+def test_world_state_grids_and_declared_shapes_replaced(memory, scratch, data):
+    """The world member replaced by a uint8 grid of any shape and values, graph.json's shape by any."""
+    structure = json.loads(json.dumps(memory.structure))
+    shape = data.draw(st.one_of(st.just(WORLD_SHAPE), array_shapes(min_dims=0, max_dims=4, min_side=0, max_side=8)))
+    values = data.draw(st.sampled_from(["valid", "any", "zeros"]))
+    if values == "any":
+        grid = data.draw(arrays(np.uint8, shape))
+    else:
+        grid = np.zeros(shape, np.uint8) if values == "zeros" else np.full(shape, VoxelState.FREE, np.uint8)
+    if data.draw(st.booleans()):
+        grid = np.asfortranarray(grid)
+    if data.draw(st.booleans()):
+        structure["collision_world"]["shape"] = data.draw(st.one_of(
+            st.just(list(shape)), st.lists(world_sides, min_size=0, max_size=4),
+            st.lists(st.sampled_from([2, 4096, 4097, 2**31, 2**62, -1]), min_size=3, max_size=3)))
+    members = with_structure_text(memory, json.dumps(structure))
+    members[WORLD_MEMBER + ".npy"] = npy_bytes(grid)
+    write_archive(scratch, members)
+    loads_or_refuses(scratch)

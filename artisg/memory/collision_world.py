@@ -283,7 +283,7 @@ def check_grid_shape(shape) -> tuple[int, int, int]:
         raise GraphError(f"collision world: state must be 3-D with integer sides, got shape {brief(sides)}")
     if min(sides) < MIN_SIDE_VOXELS or max(sides) > MAX_SIDE_VOXELS or math.prod(sides) > MAX_VOXELS:
         raise GraphError(f"collision world: state has shape {sides}; each side must be in "
-                         f"[{MIN_SIDE_VOXELS}, {MAX_SIDE_VOXELS}] voxels and the grid at most {MAX_VOXELS}")
+                         f"[{MIN_SIDE_VOXELS}, {MAX_SIDE_VOXELS}] voxels and the grid at most {MAX_VOXELS} voxels")
     return sides
 
 
