@@ -301,9 +301,15 @@ def test_the_distance_field_is_computed_on_first_use_and_kept():
     assert not world.without_points(query_points(world)[:5], radius_m=VOXEL_M).sdf_computed
 
 
-def test_copies_share_the_immutable_world():
+def test_copies_share_the_immutable_world_and_a_replaced_grid_gets_its_own_field():
+    import dataclasses
+
     world = synthetic_world()
     assert copy.deepcopy(world) is world and copy.copy(world) is world
+    world.sdf_m
+    free = dataclasses.replace(world, state_grid=np.full(GRID_SHAPE, VoxelState.FREE, np.uint8))
+    assert not free.sdf_computed  # the old grid's field is not carried over
+    assert np.all(free.distance(query_points(world)) > 0)
 
 
 # ----------------------------------------------------------------------------------- refinement and summary

@@ -63,13 +63,13 @@ class CollisionWorld:
     voxel_size_m: float
     state_grid: np.ndarray
     unknown_is_occupied: bool = True
-    # The distance field once computed (or as given by from_arrays); None until then. Use `sdf_m`.
-    _sdf_m: np.ndarray | None = field(default=None, repr=False, compare=False)
+    # The distance field once computed (or as given by from_arrays); None until then. Use `sdf_m`. Not an
+    # __init__ argument, so that dataclasses.replace of the states cannot carry a stale field over.
+    _sdf_m: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        for array in (self.origin_m, self.state_grid, self._sdf_m):
-            if array is not None:
-                array.setflags(write=False)
+        for array in (self.origin_m, self.state_grid):
+            array.setflags(write=False)
 
     def __copy__(self) -> "CollisionWorld":
         return self
@@ -337,4 +337,8 @@ def _from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> CollisionWorld:
     if wrong:
         raise GraphError(f"collision world: sdf_m's sign disagrees with the state grid in {wrong} voxels (negative "
                          "exactly in obstacles); the arrays do not belong together")
-    return cls(origin.astype(np.float64), float(size), state.copy(), bool(flag), sdf.copy())
+    world = cls(origin.astype(np.float64), float(size), state.copy(), bool(flag))
+    sdf = sdf.copy()
+    sdf.setflags(write=False)
+    object.__setattr__(world, "_sdf_m", sdf)  # checked against the states above: the world's own field
+    return world
