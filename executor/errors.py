@@ -108,6 +108,22 @@ class CollisionError(PlanningError):
         )
 
 
+class SceneCollisionError(CollisionError):
+    """A move brings an arm body into (or closer than allowed to) the scanned scene: the memory's collision world.
+
+    Attributes (beyond CollisionError's): where: the body, how deep, the place in the world and the object
+    node there, if any (executor.scene_collision.SceneHit.describe).
+    """
+
+    def __init__(self, stage: str, distance_m: float, body: str, where: str):
+        self.where = where
+        PlanningError.__init__(self, f"{stage}: {where}")
+        self.stage = stage
+        self.distance_m = distance_m
+        self.pair = (body, "scene")
+        self.self_collision = False
+
+
 class LimitViolation(PlanningError):
     """A joint trajectory breaks a limit; it must not be executed.
 

@@ -241,9 +241,10 @@ class DiffIK:
         pm: the planning model (obstacles already placed with ``set_obstacles``).
         q_posture: posture target of the arm [rad], shape (7,) (the seed's posture).
         collision: add the CollisionAvoidanceLimit (arm links vs boxes, links vs floor).
+        extra_limits: more mink limits (executor.scene_limit.SceneCollisionLimit: the links vs the scanned scene).
     """
 
-    def __init__(self, pm: PlanningModel, q_posture: np.ndarray, *, collision: bool = True):
+    def __init__(self, pm: PlanningModel, q_posture: np.ndarray, *, collision: bool = True, extra_limits=()):
         import mink
 
         self.pm = pm
@@ -262,6 +263,7 @@ class DiffIK:
             self.limits.append(mink.CollisionAvoidanceLimit(
                 model, geom_pairs=pm.geom_pairs(), minimum_distance_from_collisions=COLLISION_MIN_DISTANCE_M,
                 collision_detection_distance=COLLISION_DETECTION_DISTANCE_M))
+        self.limits.extend(extra_limits)
         self.steps = 0
 
     def _errors(self, T_base_tcp: np.ndarray) -> tuple[float, float]:

@@ -310,7 +310,7 @@ def front_frame(T_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: PandaPinocchio, *,
                  grid: PlacementGrid = PlacementGrid(), front: np.ndarray | None = None,
                  pos_tol_m: float = POS_TOL_M, rot_tol_rad: float = ROT_TOL_RAD, top_k: int = TOP_K,
-                 door_sweep=None) -> list[Placement]:
+                 door_sweep=None, base_clear=None, arm_clear=None) -> list[Placement]:
     """The base poses that reach every pose of a TCP path (M, 4, 4) in the world frame, best first
     (largest joint-limit margin of the coarse IK); at least one.
 
@@ -322,6 +322,10 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
         front: horizontal direction out of the target's front; from the first pose's approach if None.
         door_sweep: the space a door sweeps as the pull opens it (executor.sweep.DoorSweep), which the base's
             body must stand clear of (swept_base); None: no door swings.
+        base_clear: None, or (xy (C, 2) [m, world], height_m) -> (C,) bool: whether the base body stands clear
+            there of what the boxes do not hold (the scanned scene: executor.scene_collision).
+        arm_clear: None, or (T_world_base (4, 4), q (K, 7) [rad]) -> bool: whether the arm's coarse solutions at
+            that base stay clear of the scanned scene; a base whose do not counts as not reached.
 
     Raises:
         Unreachable: no candidate stands clear with every path point in reach, or none passes the coarse IK;
@@ -352,6 +356,8 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
         # A raised body level with a box (the counter below a wall cabinet; the cabinet itself, from about
         # 1 m up) keeps the column's footprint off the box's: floor_blockers.
         clear = np.all(gaps[floor_blockers(boxes, h)] >= BASE_RADIUS_M + BASE_CLEARANCE_M, axis=0)  # (C,)
+        if base_clear is not None:
+            clear &= np.asarray(base_clear(xys, h), bool)
         shoulder = np.concatenate([xys, np.full((len(xys), 1), h + SHOULDER_BASE[2])], axis=1)
         reach = np.linalg.norm(wrist[None, :, :] - shoulder[:, None, :], axis=2)  # (C, M)
         n_clear += int(clear.sum())
@@ -371,6 +377,7 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
     cands.sort(key=lambda c: c[0])
     idx = np.unique(np.linspace(0, len(T_world_tcp) - 1, COARSE_POSES).round().astype(int))
     best_fail = (np.inf, np.inf)
+    n_struck = 0  # reached by the coarse IK, but the arm there is in the scanned scene (arm_clear)
     # Seed_for's seed first; the wrist-over seeds only where it reaches the path from none of the top_k bases.
     for wrist_over in (False, True):
         scored = []
@@ -380,6 +387,9 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
             T_b = T_bw @ T_world_tcp[idx]
             ok, q, pe, re = coarse_ik_seeded(pin_model, T_b, Q_WRIST_OVER if wrist_over else (seed_for(T_b[0]),),
                                              pos_tol_m, rot_tol_rad)
+            if ok and arm_clear is not None and not arm_clear(T_wb, q):
+                ok = False
+                n_struck += 1
             margin = limit_margin(q)
             scored.append((ok, margin, T_wb, q, float(pe.max()), float(re.max())))
             if ok and (margin >= GOOD_MARGIN_RAD or sum(x[0] for x in scored) >= ENOUGH_SUCCESSES):
@@ -392,7 +402,8 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
             break
     if not good:
         if not n_clear:
-            why = "no candidate base stands clear of the objects"
+            why = ("no candidate base stands clear of the objects" + ("" if base_clear is None else
+                                                                         " and the scanned scene"))
         elif not cands and n_swept:
             why = f"every candidate base clear of the objects and in reach ({n_swept}) is in the door's sweep"
         elif not cands:
@@ -400,7 +411,8 @@ def ranked_bases(T_world_tcp: np.ndarray, boxes: list[ObstacleBox], pin_model: P
                    f"{nearest_m:.2f} m from the shoulder at best; reach {REACH_MIN_M}-{REACH_MAX_M} m)")
         else:
             why = (f"coarse IK reached no path from {len(scored)} candidate bases (best worst-pose error "
-                   f"{best_fail[0] * 1e3:.0f} mm / {np.rad2deg(best_fail[1]):.1f} deg)")
+                   f"{best_fail[0] * 1e3:.0f} mm / {np.rad2deg(best_fail[1]):.1f} deg)"
+                   + (f"; {n_struck} reached it with the arm in the scanned scene" if n_struck else ""))
         raise Unreachable(
             f"target unreachable: {why}; {total} grid poses, {len(cands)} clear and in reach",
             best_pos_err_m=best_fail[0], best_rot_err_rad=best_fail[1], n_candidates=len(scored))

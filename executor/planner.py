@@ -25,7 +25,7 @@ from artisg.errors import GraphError, InputError
 from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
 from artisg.validation import check_number
-from executor.errors import CollisionError, IKFailed, PlanningError, TargetNotFound, Unreachable
+from executor.errors import CollisionError, IKFailed, PlanningError, SceneCollisionError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, check_track, planning_model
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
@@ -36,6 +36,7 @@ from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKO
                                choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pose_matrix,
                                pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
+from executor.scene_collision import ARM_LINKS, HAND_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -95,6 +96,12 @@ HOOK_RELEASE_CLEARANCE_M = 0.005
 SHORT_RETREAT_M = 0.04  # the retreat tried when the full one (PlannerConfig.retreat_m) is out of reach [m]
 IK_RESTARTS = 1  # extra seeds (perturbed with the rng) per base if the IK misses the path
 MAX_BASES_TRIED = 3  # the fine IK tries the best bases of the placement search in turn
+# The base body keeps this far from the scanned scene [m]: as from the boxes (placement.BASE_CLEARANCE_M less the
+# voxel a surface reading may lie inside).
+BASE_SCENE_CLEARANCE_M = 0.05
+# A planned move may bring a sphere this close to the scanned scene [m]: the spheres reach past the links by
+# 1-5 cm already (executor.arm_spheres), and the IK keeps them scene_limit.SCENE_MIN_DISTANCE_M off.
+SCENE_CLEARANCE_M = 0.0
 RESTART_NOISE_RAD = 0.15
 
 
@@ -128,6 +135,7 @@ class PlannerConfig:
     pos_tol_m: float = POS_TOL_M
     rot_tol_rad: float = ROT_TOL_RAD
     collision: bool = True
+    scene_collision: bool = True  # plan against the memory's collision world (the whole scan), where it has one
     grid: PlacementGrid = field(default_factory=PlacementGrid)
     fallback_grid: PlacementGrid | None = WIDE_GRID  # searched when `grid` has no base in reach; None: none
 
@@ -163,6 +171,10 @@ class OpenPlan:
         retreat_line_dev_m: largest TCP distance of the timed retreat from the straight back-off line [m].
         pregrasp_line_dev_m: the same for the pre-grasp line [m].
         approach_clearance_m: smallest link-to-box distance along the approach move [m].
+        clearance_m: per timed move ("approach", "pregrasp", "grasp", "pull", "release", "retreat", "stow"), the
+            smallest clearance of the checked bodies (executor.scene_collision.bodies_for) to the memory's
+            collision world [m], every move sampled finely (SceneCollision.path_clearance); empty where the memory
+            has no collision world or PlannerConfig.scene_collision is off.
         validation: the limit usage of the trajectory.
         placement: the base search's figures.
         retrieval: the retrieval's figures.
@@ -188,6 +200,7 @@ class OpenPlan:
     placement: Placement
     retrieval: Retrieval
     timings_s: dict
+    clearance_m: dict = field(default_factory=dict)
 
 
 @lru_cache(maxsize=1)
@@ -333,17 +346,28 @@ def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.
     raise err
 
 
-def clear_start(pm, start_poses: tuple[np.ndarray, ...]) -> tuple[np.ndarray | None, CollisionError | None]:
+def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision | None = None,
+                graph: SceneGraph | None = None) -> tuple[np.ndarray | None, CollisionError | None]:
     """The first start configuration (7,) [rad] whose links clear the planning model's boxes (set for the
-    base in question), and None; or None and the CollisionError of the last one tried."""
+    base in question) and whose links and hand clear the scanned scene (``scene``, its base set), and None;
+    or None and the CollisionError of the last one tried."""
+    err = None
     for q in start_poses:
         clearance, link, obstacle = pm.clearance(q[None])
-        if clearance >= APPROACH_CLEARANCE_M:
-            return q, None
-    return None, CollisionError("start", clearance, (link, obstacle))
+        if clearance < APPROACH_CLEARANCE_M:
+            err = CollisionError("start", clearance, (link, obstacle))
+            continue
+        if scene is not None:
+            hit = scene.clearance(q[None], ARM_LINKS + HAND_BODIES)
+            if hit.clearance_m < SCENE_CLEARANCE_M:
+                err = SceneCollisionError("start", hit.clearance_m, hit.body, hit.describe(graph))
+                continue
+        return q, None
+    return None, err
 
 
-def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath) -> None:
+def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath,
+                         scene: SceneCollision | None = None, graph: SceneGraph | None = None) -> None:
     """Raise CollisionError where a configuration of the IK path brings the arm within SELF_CLEARANCE_M of
     itself (self_collision: the pre-grasp and the retreat, from the release on, with the fingers open, the pull
     with them half open, closed on the handle; an open finger meets link 5 when the wrist folds), or a link
@@ -358,6 +382,10 @@ def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice
         distance, geom = pm.floor_clearance(q_path[sl])
         if distance < 0.0:
             raise CollisionError(stage, distance, (geom, "floor"))
+        if scene is not None:
+            hit = scene.path_clearance(q_path[sl], bodies_for(stage))
+            if hit.clearance_m < SCENE_CLEARANCE_M:
+                raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph))
 
 
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
@@ -366,7 +394,8 @@ def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
 
 
 def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_goal: np.ndarray,
-              has_boxes: bool, cfg: PlannerConfig) -> tuple[TimedSegment, float]:
+              has_boxes: bool, cfg: PlannerConfig, scene: SceneCollision | None = None,
+              graph: SceneGraph | None = None, stage: str = "approach") -> tuple[TimedSegment, float]:
     """The move from rest at `q_start` to the pre-grasp configuration `q_goal`, and its clearance [m].
 
     First the jerk-limited joint-space move (ruckig). If it brings an arm link into an obstacle
@@ -378,10 +407,10 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
         CollisionError: the Cartesian approach still comes closer than APPROACH_CLEARANCE_M.
     """
     direct = point_to_point(q_start, q_goal, safety=cfg.safety, pin_model=pin_model)
-    if not has_boxes:
+    if not has_boxes and scene is None:
         return direct, float("inf")
     clearance, link, obstacle = _move_clearance(pm, direct)
-    if clearance >= APPROACH_CLEARANCE_M:
+    if clearance >= APPROACH_CLEARANCE_M and _scene_clear(scene, direct, stage):
         return direct, clearance
     from scipy.spatial.transform import Rotation, Slerp
 
@@ -398,8 +427,29 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     seg = time_path(q_line, pin_model, safety=cfg.safety, max_tcp_speed_mps=cfg.max_tcp_speed_mps)
     clearance2, link2, obstacle2 = _move_clearance(pm, seg)
     if clearance2 < APPROACH_CLEARANCE_M:
-        raise CollisionError("approach", clearance2, (link2, obstacle2))
+        raise CollisionError(stage, clearance2, (link2, obstacle2))
+    if scene is not None:
+        hit = scene.path_clearance(seg.q, bodies_for(stage))
+        if hit.clearance_m < SCENE_CLEARANCE_M:
+            raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph))
     return seg, clearance2
+
+
+def _scene_clear(scene: SceneCollision | None, seg: TimedSegment, stage: str) -> bool:
+    return scene is None or scene.path_clearance(seg.q, bodies_for(stage)).clearance_m >= SCENE_CLEARANCE_M
+
+
+def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = None) -> dict[str, float]:
+    """Per timed move (name, TimedSegment, finger widths), the smallest clearance [m] of its checked bodies to the
+    scanned scene (bodies_for), sampled finely; SceneCollisionError where one comes closer than
+    SCENE_CLEARANCE_M."""
+    out = {}
+    for name, seg, (w0, w1) in parts:
+        hit = scene.path_clearance(seg.q, bodies_for(name), finger_width_m=min(w0, w1))
+        if hit.clearance_m < SCENE_CLEARANCE_M:
+            raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph))
+        out[name] = min(out.get(name, np.inf), round(hit.clearance_m, 4))
+    return out
 
 
 def interpolation_gap(pin_model: PandaPinocchio, q: np.ndarray, T_base_tcp: np.ndarray) -> tuple[float, int]:
@@ -564,6 +614,15 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
     boxes = obstacle_boxes(graph) + list(extra_boxes)
     pm = planning_model()
+    world = getattr(graph, "collision_world", None) if cfg.scene_collision else None
+    scene = None if world is None else SceneCollision(world, pm.model, pm.data, pm.full_q, pm.finger_qpos)
+    if scene is not None:
+        from executor.scene_limit import SceneCollisionLimit
+    base_clear = None if scene is None else (lambda xys, h: scene.base_clearance(xys, h) >= BASE_SCENE_CLEARANCE_M)
+
+    def arm_clear(T_world_base: np.ndarray, q: np.ndarray) -> bool:
+        scene.set_base(T_world_base)
+        return scene.clearance(q, ARM_LINKS).clearance_m >= SCENE_CLEARANCE_M
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
     if tuple(span) != (0.0, 1.0):  # one stance's part: no shorter-opening fallbacks
@@ -597,7 +656,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         for grid in (cfg.grid,) + (() if cfg.fallback_grid is None else (cfg.fallback_grid,)):
             try:
                 bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=grid, pos_tol_m=cfg.pos_tol_m,
-                                     rot_tol_rad=cfg.rot_tol_rad, door_sweep=sweep)
+                                     rot_tol_rad=cfg.rot_tol_rad, door_sweep=sweep, base_clear=base_clear,
+                                     arm_clear=None if scene is None else arm_clear)
             except Unreachable as e:
                 failure = e
                 lap("place")
@@ -610,13 +670,17 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                 T_world_base = placement.T_world_base
                 T_base_world = np.linalg.inv(T_world_base)
                 pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
+                if scene is not None:
+                    scene.set_base(T_world_base)
                 # The arm arrives at rest in q_start: a base that puts it inside furniture is no base.
-                q_start, blocked = clear_start(pm, start_poses) if boxes else (start_poses[0], None)
+                q_start, blocked = (clear_start(pm, start_poses, scene, graph) if boxes or scene is not None
+                                    else (start_poses[0], None))
                 if blocked is not None:
                     failure = blocked
                     continue
                 tried += 1
-                ik = DiffIK(pm, placement.q_seed, collision=cfg.collision)
+                ik = DiffIK(pm, placement.q_seed, collision=cfg.collision,
+                            extra_limits=() if scene is None else (SceneCollisionLimit(scene),))
                 T_base_tcp = T_base_world @ T_world_tcp
                 q_ref = posture_reference(placement, len(T_base_tcp))
                 try:
@@ -625,14 +689,14 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     if gap > IK_INTERP_TOL_M:  # a branch jump between two poses: this base's failure
                         stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
-                    _check_arm_clearance(pm, track.q, segments, tip)
+                    _check_arm_clearance(pm, track.q, segments, tip, scene, graph)
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()
                     grasp_seg, pull = _time_pull(track.q[segments[1][1]], tip, pin_model, cfg)
                     pull_timing_s = time.perf_counter() - t_pull
                     break
-                except (IKFailed, PlanningError) as e:
+                except (IKFailed, PlanningError) as e:  # SceneCollisionError included
                     failure, track = e, None
             lap("ik")
             if track is not None:
@@ -649,7 +713,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     lap("check")
 
     q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
-    approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg)
+    approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg, scene, graph)
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
     release, retreat, dev = _time_release(pin_model, q_ret, T_base_tcp[segments[2][1]], tip, cfg)
     w_open, w_closed = tip.open_width_m, tip.closed_width_m
@@ -665,10 +729,11 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         pm.set_obstacles([b.in_frame(T_base_world) for b in [*boxes, *stow_boxes]],
                          floor_z_m=-float(T_world_base[2, 3]))
         try:
-            stow, _ = _approach(pm, pin_model, ik, retreat.q[-1], q_start, True, cfg)
+            stow, _ = _approach(pm, pin_model, ik, retreat.q[-1], q_start, True, cfg, scene, graph, stage="stow")
             parts.append(("stow", stow, (w_open, w_open)))
         except CollisionError:  # the opened door stands in the way: the arm stays where the retreat left it
             pass
+    clearance_m = {} if scene is None else scene_clearances(scene, parts, graph)
     traj = assemble(parts, T_world_base)
     lap("timing")
     timings["ik"] -= pull_timing_s  # the pull's timing ran inside the base loop: count it as timing
@@ -679,4 +744,4 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     timings["total"] = time.perf_counter() - t_all
     return OpenPlan(target, el.id, el.parent_id, method, T_world_base, tip, art, opening, float(fraction), q_path,
                     traj, check,
-                    dev, pre_dev, float(clearance), validation, placement, retrieval, timings)
+                    dev, pre_dev, float(clearance), validation, placement, retrieval, timings, clearance_m)

@@ -1,0 +1,204 @@
+"""The arm against the scanned scene: the memory's collision world (a voxel grid and its signed distance field,
+artisg.memory.collision_world) queried with the arm's spheres (executor.arm_spheres).
+
+Everything the scan saw is in it, objects or not: counters, walls, shelves, the undersides of wall cabinets;
+and what it never saw (unknown voxels) counts as occupied, as MoveIt's octomap treats it. The obstacle boxes
+(executor.obstacles) stay for what the graph knows object by object; this is what it does not.
+
+Which bodies are checked where (``bodies_for``):
+- links 2..7 in every move, as against the boxes: they stay clear of the target too, whose handle the hand
+  holds at least a hand's length in front of them;
+- the hand and fingers only in the approach and the stow, the moves that end or start a pre-grasp back-off
+  away from the target (in the pre-grasp, grasp, pull, release and retreat they are at the handle);
+- link0 and link1 stand on the base and only turn about its axis: placement keeps the base body, a column
+  round them, clear (``base_clearance``).
+
+The floor: the world holds it (readings on it, solid below it); the planning model's floor slab is exact, so
+spheres whose lowest point is within FLOOR_BAND_M of the floor are judged by the slab, not by the voxels.
+
+Frames: the world (= the memory's frame, z up, floor z = 0) for the scene; the planning model's world is the
+robot base (panda_link0), so sphere centres go through T_world_base. Reads the memory only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from artisg.memory import SceneGraph
+from artisg.memory.collision_world import CollisionWorld
+from executor.arm_spheres import ArmSpheres, panda_spheres
+
+ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
+HAND_BODIES = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+BASE_BODIES = ("panda_link0", "panda_link1")
+# The hand is checked against the scene in these moves only (module docstring).
+HAND_CHECKED_STAGES = ("approach", "stow")
+# Spheres whose lowest point is within this of the floor are the floor slab's to judge [m]: the scan's floor
+# readings fill the voxel layer on it (2 cm), and noise puts some a voxel higher.
+FLOOR_BAND_M = 0.05
+# A timed move is sampled so that no sphere travels further than this between two samples [m]: a 1 cm
+# penetration cannot slip between them.
+SAMPLE_TRAVEL_M = 0.005
+# Lever arm bounding how fast a sphere moves per rad of joint motion [m/rad]: the Panda's outstretched reach
+# from joint 1 to the fingertips is about 1.2 m.
+MAX_LEVER_M = 1.2
+# The base body (link0's foot and the link0/link1 column, the lift column below a raised base) is a vertical
+# stack of discs of this radius about panda_link0's z axis [m] (executor.placement.BASE_RADIUS_M) ...
+BASE_BODY_RADIUS_M = 0.15
+# ... from the floor band up to this above panda_link0 [m] (link1's collision mesh ends at 0.388 m) ...
+BASE_BODY_TOP_M = 0.39
+# ... checked every this far up [m] ...
+BASE_BODY_STEP_M = 0.05
+# ... from spheres whose lowest point is this far up [m]: clear of the floor's voxels by the placement's margin.
+BASE_BODY_BOTTOM_M = 0.1
+# The nearest object named in a hit is looked for within this of the point [m]; beyond, the hit is on a surface
+# no object node holds (a counter, a wall).
+NEAREST_OBJECT_M = 0.10
+
+
+@dataclass(frozen=True)
+class SceneHit:
+    """The closest approach of the arm to the scene over a set of configurations.
+
+    Attributes:
+        clearance_m: sphere surface to the scene's surface [m] (negative: that far into it).
+        body: the arm body whose sphere it was.
+        point_world: where: the sphere's point nearest the scene [m], world frame, (3,).
+        index: which configuration of those checked.
+    """
+
+    clearance_m: float
+    body: str
+    point_world: np.ndarray
+    index: int
+
+    def describe(self, graph: SceneGraph | None = None) -> str:
+        """'panda_link4 12.0 mm into the scanned scene at (x, y, z) m, 0.40 m above the floor, at <object>'."""
+        x, y, z = (float(v) for v in self.point_world)
+        depth = (f"{-self.clearance_m * 1e3:.1f} mm into" if self.clearance_m < 0
+                 else f"{self.clearance_m * 1e3:.1f} mm from")
+        where = f"at ({x:.2f}, {y:.2f}, {z:.2f}) m, {z:.2f} m above the floor"
+        return f"{self.body} {depth} the scanned scene {where}, {nearest_object(graph, self.point_world)}"
+
+
+def nearest_object(graph: SceneGraph | None, point_world: np.ndarray) -> str:
+    """'on <label> (<id>)' for the object node whose points come within NEAREST_OBJECT_M of the point, else
+    'on no object node (a surface the scan saw that the graph does not hold: a counter, a wall)'."""
+    best = (NEAREST_OBJECT_M, None)
+    if graph is not None:
+        p = np.asarray(point_world, dtype=float)
+        for o in graph.objects.values():
+            if len(o.points):
+                d = float(np.min(np.linalg.norm(o.points - p, axis=1)))
+                if d < best[0]:
+                    best = (d, o)
+    if best[1] is None:
+        return "on no object node (a surface the scan saw that the graph does not hold: a counter, a wall)"
+    return f"on {best[1].label!r} ({best[1].id})"
+
+
+class SceneCollision:
+    """Clearance of the arm's spheres to a collision world, for one planning model (not re-entrant: it uses
+    the model's MjData).
+
+    Args:
+        world: the memory's collision world (world frame).
+        model: the planning model's MjModel, in the base frame (executor.ik.PlanningModel.model).
+        data: an MjData of it, used for kinematics.
+        full_q: arm joints (7,) -> the model's qpos.
+        finger_qpos: qpos addresses of the two finger joints.
+        spheres: the arm's spheres, fitted on a model with the same body ids.
+    """
+
+    def __init__(self, world: CollisionWorld, model: mujoco.MjModel, data: mujoco.MjData, full_q, finger_qpos,
+                 spheres: ArmSpheres | None = None):
+        self.world = world
+        self.model = model
+        self.data = data
+        self.full_q = full_q
+        self.finger_qpos = np.asarray(finger_qpos)
+        self.spheres = spheres or panda_spheres()
+        self.T_world_base = np.eye(4)
+        self._index = {}
+
+    def set_base(self, T_world_base: np.ndarray) -> None:
+        """Where the robot base stands in the world (4x4)."""
+        self.T_world_base = np.array(T_world_base, dtype=float)
+
+    def index(self, bodies: tuple[str, ...]) -> np.ndarray:
+        """Sphere indices of the named bodies (cached)."""
+        if bodies not in self._index:
+            self._index[bodies] = self.spheres.select(bodies)
+        return self._index[bodies]
+
+    def centres_world(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
+                      finger_width_m: float | None = None) -> np.ndarray:
+        """Sphere centres [m] in the world, (K, S, 3), for configurations (K, 7)."""
+        idx = self.index(bodies)
+        q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
+        out = np.empty((len(q_arm), len(idx), 3))
+        m, d = self.model, self.data
+        for k, q in enumerate(q_arm):
+            d.qpos[:] = self.full_q(q)
+            if finger_width_m is not None:
+                d.qpos[self.finger_qpos] = 0.5 * float(finger_width_m)
+            mujoco.mj_kinematics(m, d)
+            out[k] = self.spheres.centres_in(d, idx)
+        R, t = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
+        return out @ R.T + t
+
+    def clearance(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
+                  finger_width_m: float | None = None) -> SceneHit:
+        """The closest approach over configurations (K, 7) of the named bodies' spheres (SceneHit); spheres in
+        the floor band are left to the floor slab."""
+        idx = self.index(bodies)
+        centres = self.centres_world(q_arm, bodies, finger_width_m)  # (K, S, 3)
+        K, S = centres.shape[:2]
+        r = self.spheres.radii_m[idx]
+        d = self.world.distance(centres.reshape(-1, 3)).reshape(K, S) - r
+        d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
+        k, s = np.unravel_index(int(np.argmin(d)), d.shape)
+        c = centres[k, s]
+        toward = -self.world.gradient(c[None])[0]
+        n = float(np.linalg.norm(toward))
+        point = c + (toward / n if n > 1e-9 else np.zeros(3)) * r[s]
+        return SceneHit(float(d[k, s]), self.spheres.body_names[idx[s]], point, int(k))
+
+    def sample_step(self, q: np.ndarray) -> int:
+        """Stride over a joint path (N, 7) [rad] such that no sphere moves more than SAMPLE_TRAVEL_M between
+        two samples (joint steps summed, times MAX_LEVER_M)."""
+        if len(q) < 2:
+            return 1
+        per_step = float(np.max(np.sum(np.abs(np.diff(q, axis=0)), axis=1))) * MAX_LEVER_M
+        return max(1, int(SAMPLE_TRAVEL_M / max(per_step, 1e-12)))
+
+    def path_clearance(self, q: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
+                       finger_width_m: float | None = None) -> SceneHit:
+        """The closest approach along a joint path (N, 7), sampled at ``sample_step`` (both ends included);
+        ``SceneHit.index`` is the sample's index in ``q``."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        step = self.sample_step(q)
+        pick = np.union1d(np.arange(0, len(q), step), [len(q) - 1])
+        hit = self.clearance(q[pick], bodies, finger_width_m)
+        return SceneHit(hit.clearance_m, hit.body, hit.point_world, int(pick[hit.index]))
+
+    def base_clearance(self, xy_world: np.ndarray, height_m: float) -> np.ndarray:
+        """Clearance [m] (C,) of the base body at base positions (C, 2) in the world, panda_link0 ``height_m``
+        above the floor: the smallest of the scene's distance to the body's axis minus BASE_BODY_RADIUS_M, from
+        BASE_BODY_BOTTOM_M + the radius up to height_m + BASE_BODY_TOP_M (a raised base's lift column included)."""
+        xy = np.atleast_2d(np.asarray(xy_world, dtype=float))
+        z = np.arange(BASE_BODY_BOTTOM_M + BASE_BODY_RADIUS_M, height_m + BASE_BODY_TOP_M + 1e-9, BASE_BODY_STEP_M)
+        z = np.union1d(z, [max(height_m + BASE_BODY_TOP_M, z[0] if len(z) else 0.0)])
+        pts = np.concatenate([np.repeat(xy, len(z), axis=0), np.tile(z, len(xy))[:, None]], axis=1)
+        # Spheres of radius R on the axis every BASE_BODY_STEP_M cover the column; the lowest reaches down to
+        # BASE_BODY_BOTTOM_M on the axis only (link0's foot is 0.1 m tall, a counter's toe kick about as tall).
+        d = self.world.distance(pts).reshape(len(xy), len(z))
+        return d.min(axis=1) - BASE_BODY_RADIUS_M
+
+
+def bodies_for(stage: str) -> tuple[str, ...]:
+    """The bodies checked against the scene in a move (module docstring)."""
+    return ARM_LINKS + HAND_BODIES if stage in HAND_CHECKED_STAGES else ARM_LINKS
