@@ -12,6 +12,10 @@ configuration for a settle time, and stops the robot. It aborts (and stops) on:
 Before anything moves it refuses with "start_mismatch" if the robot is not at rest at the
 trajectory's first configuration. These are outcomes, returned in an ExecutionReport, not
 exceptions; a trajectory whose period differs from the robot's raises InputError.
+
+`hold_until_rest` holds the arm where it is until it has come to rest (bounded in robot time by
+REST_TIMEOUT_S), e.g. after a mobile base has driven with the arm held (executor.stances): the next
+motion is then checked, and if need be re-planned, against a robot that no longer moves.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 
 from artisg.errors import InputError
 from executor.control import ControllerGains, JointImpedanceController, gain_schedule
-from executor.joint_trajectory import N_ARM_JOINTS, JointTrajectory
+from executor.joint_trajectory import N_ARM_JOINTS, STAGES, JointTrajectory
 from executor.robot_interface import JointCommand, RobotInterface, RobotState
 
 # Reflex thresholds, 1.5 x franka_ros' default collision behaviour (20 N at the hand;
@@ -39,6 +43,13 @@ START_TOLERANCE_RAD = 0.01  # [rad] robot vs trajectory start, per joint
 START_SPEED_TOLERANCE = 0.05  # [rad/s] a motion starts at rest
 SETTLE_S = 0.3  # [s] hold of the final configuration after the trajectory
 SETTLE_STAGE = "settle"
+# hold_until_rest: the arm is at rest once every joint has been slower than REST_SPEED_RAD_S for REST_DWELL_S
+# (well inside the start check's speed tolerance, so a motion that follows meets it); a hold that is not at rest
+# after REST_TIMEOUT_S of robot time gives up (the stiff hold, wn 40 rad/s critically damped, stops a joint
+# swinging at 0.1 rad/s within ~0.1 s).
+REST_SPEED_RAD_S = 0.1 * START_SPEED_TOLERANCE  # [rad/s]
+REST_DWELL_S = 0.05  # [s]
+REST_TIMEOUT_S = 2.0  # [s]
 
 
 @dataclass(frozen=True)
@@ -101,6 +112,9 @@ class ExecutionReport:
         stage: index into stage_names per period, shape (K,).
         saturated: periods in which a commanded torque sat at its limit.
         parts: the reports this one joins, one per stance of a mobile base (executor.stances), or None.
+        trajectory: the trajectory execute() ran (of joined reports: the last part's), None from
+            hold_until_rest. A stance of a mobile base re-planned from the measured state (executor.stances)
+            ran another trajectory than its plan's.
         joint_opening: an evaluator's probe, not the executor's: the articulated scene joint's opening
             from its closed value per period [rad or m], shape (K,), read from the simulator's ground
             truth and attached after execution (artisg.eval.open_eval); None from execute() itself,
@@ -131,6 +145,7 @@ class ExecutionReport:
     saturated: int = 0
     joint_opening: np.ndarray | None = field(default=None, repr=False)
     parts: tuple | None = field(default=None, repr=False)
+    trajectory: JointTrajectory | None = field(default=None, repr=False)
 
     @property
     def real_time_factor(self) -> float:
@@ -292,4 +307,120 @@ def execute(trajectory: JointTrajectory, robot: RobotInterface, *, reflex: Refle
         force_n=f_log[:k],
         gripper_width_m=w_log[:k], stage=stage_k,
         saturated=int(np.any(np.abs(tau_log[:k]) >= ctrl.tau_max * (1 - 1e-9), axis=1).sum()),
+        trajectory=trajectory,
+    )
+
+
+def hold_until_rest(robot: RobotInterface, *, stage_names: tuple[str, ...] = STAGES,
+                    gripper_width_m: float | None = None, reflex: ReflexLimits = ReflexLimits(),
+                    gains: ControllerGains | None = None, controller: JointImpedanceController | None = None,
+                    timeout_s: float = REST_TIMEOUT_S, rest_speed_rad_s: float = REST_SPEED_RAD_S,
+                    dwell_s: float = REST_DWELL_S) -> ExecutionReport:
+    """Hold the arm where it is until it is at rest, then stop the robot; report the hold.
+
+    The reference is the measured configuration at connect(), at zero velocity, with the stiff gains (a
+    joint still swinging is braked and brought back to where the hold began, within a mrad of it). The
+    hold ends once every joint has been slower than `rest_speed_rad_s` for `dwell_s` in a row, or after
+    `timeout_s` of robot time. Reads only the robot's state. The reflexes are execute()'s: the hand force,
+    the external joint torques and the stiff tracking bound about the hold's reference.
+
+    Args:
+        robot: a RobotInterface (connected or not; connect() is called).
+        stage_names: the stage names of the report (those of the trajectory that follows, so the reports
+            join: concat_reports); every period is labelled SETTLE_STAGE.
+        gripper_width_m: the width commanded meanwhile [m]; None: the measured one at connect().
+        reflex, gains, controller: as execute().
+        timeout_s, rest_speed_rad_s, dwell_s: the bound [s], the speed that is at rest [rad/s] and how
+            long it must last [s].
+
+    Returns:
+        An ExecutionReport of the hold's periods (n_samples 0: no trajectory samples; q_ref the hold's
+        reference): completed once at rest, the last row then the configuration it rests in; otherwise
+        reason "start_mismatch" (not at rest within timeout_s: the next motion cannot start) or a reflex's.
+    """
+    if not (timeout_s > 0 and rest_speed_rad_s > 0 and dwell_s >= 0):
+        raise InputError(f"hold_until_rest needs timeout_s > 0, rest_speed_rad_s > 0 and dwell_s >= 0, got "
+                         f"{timeout_s!r}, {rest_speed_rad_s!r}, {dwell_s!r}")
+    ctrl = controller if controller is not None else JointImpedanceController(gains)
+    dt = robot.control_period_s
+    n_max = max(1, int(math.ceil(timeout_s / dt - 1e-9)))
+    n_dwell = max(1, int(round(dwell_s / dt)))
+    names = tuple(stage_names) + (SETTLE_STAGE,)
+    tau_limit = np.asarray(reflex.joint_torque_nm)
+    err_bound = reflex.tracking_error_rad
+    rows: dict[str, list] = {key: [] for key in ("t", "q", "qd", "tau", "tau_ext", "f", "w", "wall")}
+    reason, detail = None, ""
+    state = robot.connect()
+    wall0 = time.perf_counter()
+    if not _finite(state):
+        reason, detail = "non_finite", "the robot's state holds NaN or inf before the hold"
+    else:
+        q_hold = state.q.copy()
+        zero = np.zeros(N_ARM_JOINTS)
+        width = float(state.gripper_width_m if gripper_width_m is None else gripper_width_m)
+        wn = ctrl.gains.stiff_wn
+        ctrl.reset(dt)
+        still = 0
+        tic = time.perf_counter()
+        for k in range(n_max):
+            tau = ctrl.torque(state.q, state.qd, q_hold, zero, zero, wn)
+            if not math.isfinite(float(tau @ tau)):
+                reason, detail = "non_finite", f"controller torque is not finite in the hold at period {k}"
+                break
+            state = robot.send_command(JointCommand(tau, width))
+            toc = time.perf_counter()
+            for key, v in (("t", state.t_s), ("q", state.q), ("qd", state.qd), ("tau", tau),
+                           ("tau_ext", state.tau_ext_nm), ("f", float(np.linalg.norm(state.f_ext_n))),
+                           ("w", state.gripper_width_m), ("wall", toc - tic)):
+                rows[key].append(v)
+            tic = toc
+            if not _finite(state):
+                reason, detail = "non_finite", f"robot state holds NaN or inf in the hold at period {k}"
+                break
+            if rows["f"][-1] > reflex.hand_force_n:
+                reason = "contact_force"
+                detail = f"hand force {rows['f'][-1]:.1f} N > {reflex.hand_force_n} N while holding for rest"
+                break
+            ratio = np.abs(state.tau_ext_nm) / tau_limit
+            j = int(np.argmax(ratio))
+            if ratio[j] > 1.0:
+                reason = "contact_force"
+                detail = (f"external torque {abs(state.tau_ext_nm[j]):.1f} Nm > {tau_limit[j]} Nm on joint {j + 1} "
+                          f"while holding for rest")
+                break
+            err = float(np.abs(q_hold - state.q).max())
+            if err > err_bound:
+                reason = "tracking_error"
+                detail = f"the held arm is {err:.4f} rad > {err_bound} rad from where the hold began"
+                break
+            still = still + 1 if float(np.abs(state.qd).max()) < rest_speed_rad_s else 0
+            if still >= n_dwell:
+                break
+        else:
+            reason = "start_mismatch"
+            detail = (f"the arm did not come to rest within {timeout_s} s of holding: moving at "
+                      f"{float(np.abs(state.qd).max()):.4f} rad/s (at rest: < {rest_speed_rad_s} rad/s for "
+                      f"{dwell_s} s)")
+    robot.stop()
+    wall_total = time.perf_counter() - wall0
+    k = len(rows["t"])
+    arr = lambda key: np.asarray(rows[key], dtype=float).reshape((k, N_ARM_JOINTS))
+    tau_ext = arr("tau_ext")
+    tau_log = arr("tau")
+    stage_sim = {name: 0.0 for name in names}
+    stage_wall = {name: 0.0 for name in names}
+    stage_sim[SETTLE_STAGE] = k * dt
+    stage_wall[SETTLE_STAGE] = float(sum(rows["wall"]))
+    force = np.asarray(rows["f"], dtype=float)
+    return ExecutionReport(
+        completed=reason is None, reason=reason, detail=detail,
+        peak_force_n=float(force.max()) if k else 0.0,
+        peak_tau_ext_nm=np.abs(tau_ext).max(axis=0) if k else np.zeros(N_ARM_JOINTS),
+        max_tracking_error_rad=0.0, n_samples=0, stage_names=names, stage_sim_s=stage_sim,
+        stage_wall_s=stage_wall, sim_time_s=k * dt, wall_time_s=wall_total,
+        t_s=np.asarray(rows["t"], dtype=float), q=arr("q"), qd=arr("qd"),
+        q_ref=np.repeat(q_hold[None], k, axis=0) if k else np.zeros((0, N_ARM_JOINTS)),
+        tau_cmd_nm=tau_log, tau_ext_nm=tau_ext, force_n=force, gripper_width_m=np.asarray(rows["w"], dtype=float),
+        stage=np.full(k, len(names) - 1, dtype=int),
+        saturated=int(np.any(np.abs(tau_log) >= ctrl.tau_max * (1 - 1e-9), axis=1).sum()) if k else 0,
     )
