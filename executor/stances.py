@@ -15,6 +15,12 @@ of the swing. The drive between the stances is a straight line in x, y and yaw; 
 anything moves: the column's footprint and the stowed arm stay clear of the furniture and the open door
 (``drive_clearance``). The second stance may stand where the first did (a regrasp without driving).
 
+Executing (``execute_stances``), the second stance does not start against an arm that may still move: after
+the drive the arm is held until it is at rest (executor.execute.hold_until_rest, bounded by REST_TIMEOUT_S of
+robot time), its measured joints are read, and where they are further than the start tolerance from the
+planned start the second stance is re-planned from them (``StancePlan.replan``: plan_open with that
+q_start), so the trajectory that runs starts where the arm is.
+
 Only for side-hinged doors (a vertical axis): a drop-down door's leaf is no upright box and its swing
 leaves no room to step along. Everything comes from the graph (the element's articulation and trajectory,
 the objects' points); nothing from the simulator.
@@ -27,14 +33,17 @@ a drop-down door's swing is out of every base's reach.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Callable
 
 import numpy as np
 
 from artisg.errors import InputError
 from artisg.memory import SceneGraph
 from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
-from executor.execute import ExecutionReport, execute
+from executor.control import JointImpedanceController
+from executor.execute import ExecutionReport, ReflexLimits, execute, hold_until_rest
 from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
@@ -56,6 +65,11 @@ LEAF_THICKNESS_M = 0.05
 DRIVE_STEP_M = 0.02  # the straight drive is checked at this spacing of its base positions [m]
 DRIVE_STEP_RAD = 0.05  # ... and of its yaw [rad]
 FAILURES = (Unreachable, IKFailed, CollisionError, PlanningError)
+# A re-planned stance stands where the base is when its base pose is within these of it [m, rad]; else the base
+# drives to it first (and the arm is held to rest again). At most MAX_REPLANS re-plans per stance.
+BASE_MATCH_TOL_M = 1e-6
+BASE_MATCH_TOL_RAD = 1e-6
+MAX_REPLANS = 2
 
 
 @dataclass(frozen=True)
@@ -68,11 +82,18 @@ class StancePlan:
         split: the arc-length fraction of the demonstrated pull where the second stance takes over; None for
             one stance.
         drive_clearance_m: the smallest clearance of the drive between the stances [m] (inf for one stance).
+        replan: None, or ``replan(k, q_measured, T_world_base)``: stance k (>= 1) planned again from the arm's
+            measured joints [rad] (7,) at rest, with the base at T_world_base (4x4), as it was planned
+            (the same split, the open leaf, seed); an OpenPlan starting at q_measured, or one of FAILURES.
+            execute_stances calls it when the arm rests further than the start tolerance from the stance's
+            planned start.
     """
 
     stances: tuple[OpenPlan, ...]
     split: float | None = None
     drive_clearance_m: float = math.inf
+    replan: Callable[[int, np.ndarray, np.ndarray], OpenPlan] | None = field(default=None, repr=False,
+                                                                              compare=False)
 
     @property
     def first(self) -> OpenPlan:
@@ -230,14 +251,48 @@ def _two_stances(graph: SceneGraph, target: str, method: str, seed: int, cfg: Pl
                                        first.trajectory.q[-1])
         if clearance < 0:
             continue
-        return StancePlan((first, second), float(split), float(clearance))
+        replan = partial(_replan_second, graph, target, method, seed + 1, cfg, element_id, travel_m, float(split),
+                         leaf, boxes, rest)
+        return StancePlan((first, second), float(split), float(clearance), replan)
     return None
+
+
+def same_base(T_a: np.ndarray, T_b: np.ndarray) -> bool:
+    """Whether two upright base poses agree within BASE_MATCH_TOL_M and BASE_MATCH_TOL_RAD."""
+    T_a, T_b = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)
+    return (float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])) <= BASE_MATCH_TOL_M
+            and abs(yaw_change_rad(T_a, T_b)) <= BASE_MATCH_TOL_RAD)
+
+
+def _replan_second(graph: SceneGraph, target: str, method: str, seed: int, cfg: PlannerConfig, element_id: str,
+                   travel_m: float | None, split: float, leaf: ObstacleBox, boxes: list[ObstacleBox], kwargs: dict,
+                   k: int, q_measured: np.ndarray, T_world_base: np.ndarray) -> OpenPlan:
+    """StancePlan.replan of a two-stance plan: the second stance as _two_stances planned it, from q_measured.
+    Where its base is not T_world_base, the drive there (the arm as measured) must be clear."""
+    if k != 1:
+        raise InputError(f"a two-stance plan re-plans stance 1 only, not {k}")
+    second = plan_open(graph, target, method=method, seed=seed, config=cfg, element_id=element_id,
+                       travel_m=travel_m, span=(split, 1.0), extra_boxes=[leaf], q_start=np.asarray(q_measured),
+                       **kwargs)
+    if not same_base(second.T_world_base, T_world_base):
+        clearance, what = drive_clearance(boxes + [leaf], T_world_base, second.T_world_base, q_measured)
+        if clearance < 0:
+            raise PlanningError(f"the second stance re-planned from the measured arm stands elsewhere, and the "
+                                f"drive there is not clear ({clearance:.3f} m: {what})")
+    return second
 
 
 def execute_stances(plan: StancePlan, robot: RobotInterface, **kwargs) -> ExecutionReport:
     """Execute each stance's trajectory in turn (executor.execute.execute, `kwargs` passed on), driving the
     base between them (MobileBase.move_base); stops at the first stance that does not complete. One report,
-    the stances' concatenated (times summed, peaks the largest).
+    the stances' concatenated (times summed, peaks the largest), one part per stance.
+
+    Before each stance after the first (module doc): the arm is held until at rest (hold_until_rest, its
+    periods the start of that stance's part, stage "settle"); where it then rests further than the start
+    tolerance from the stance's first configuration, the stance is re-planned from the measured joints
+    (plan.replan; where the new plan stands elsewhere, the base drives there and the arm is held to rest
+    again; at most MAX_REPLANS times). The trajectory that ran is the part's ``trajectory``. Where no re-plan
+    is possible, execute() refuses with "start_mismatch", its detail saying why.
 
     Raises:
         InputError: a plan of more than one stance for a robot without a mobile base (before anything moves).
@@ -245,15 +300,60 @@ def execute_stances(plan: StancePlan, robot: RobotInterface, **kwargs) -> Execut
     if len(plan.stances) > 1 and not (isinstance(robot, MobileBase) and robot.mobile_base):  # before anything moves
         raise InputError(f"a {len(plan.stances)}-stance plan needs a robot with a mobile base (move_base); "
                          f"{type(robot).__name__} has none: plan with splits=() for a bolted arm")
+    if len(plan.stances) > 1 and kwargs.get("controller") is None:  # one controller (Pinocchio model) for all
+        kwargs["controller"] = JointImpedanceController(kwargs.get("gains"))
     reports: list[ExecutionReport] = []
     for k, p in enumerate(plan.stances):
         if k:
             robot.connect()
             robot.move_base(p.T_world_base)
-        reports.append(execute(p.trajectory, robot, **kwargs))
+            reports.append(_start_stance(plan, k, p, robot, kwargs))
+        else:
+            reports.append(execute(p.trajectory, robot, **kwargs))
         if not reports[-1].completed:
             break
     return concat_reports(reports)
+
+
+def _start_stance(plan: StancePlan, k: int, p: OpenPlan, robot: RobotInterface, kwargs: dict) -> ExecutionReport:
+    """Stance k (>= 1) after the drive: hold to rest, re-plan from the measured joints where they are off the
+    planned start, execute (execute_stances). One report: the holds' periods, then the execution's."""
+    reflex = kwargs.get("reflex", ReflexLimits())
+    hold = {key: kwargs[key] for key in ("reflex", "controller") if key in kwargs}
+    parts: list[ExecutionReport] = []
+    note = ""
+    for attempt in range(MAX_REPLANS + 1):
+        rest = hold_until_rest(robot, stage_names=p.trajectory.stage_names,
+                               gripper_width_m=float(p.trajectory.gripper_width_m[0]), **hold)
+        parts.append(rest)
+        if not rest.completed:
+            return concat_reports(parts)
+        q = robot.read_state().q  # measured, at rest
+        off = float(np.abs(q - p.trajectory.q[0]).max())
+        if off <= reflex.start_tolerance_rad:
+            break
+        if plan.replan is None:
+            note = f"the arm rests {off:.4f} rad from the stance's start and the plan cannot be re-planned"
+            break
+        if attempt == MAX_REPLANS:
+            note = f"the arm rests {off:.4f} rad from the stance's start after {MAX_REPLANS} re-plans"
+            break
+        T_base = p.T_world_base
+        try:
+            p = plan.replan(k, q, T_base)
+        except (*FAILURES, InputError) as exc:
+            note = (f"the arm rests {off:.4f} rad from the stance's start; re-planning from the measured joints "
+                    f"failed: {type(exc).__name__}: {exc}")
+            break
+        if same_base(p.T_world_base, T_base):
+            break  # the new plan starts at q, where the arm rests
+        robot.connect()
+        robot.move_base(p.T_world_base)
+    report = execute(p.trajectory, robot, **kwargs)
+    if note and not report.completed:
+        report = replace(report, detail=f"{report.detail}; {note}")
+    parts.append(report)
+    return concat_reports(parts)
 
 
 def concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
@@ -279,4 +379,4 @@ def concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
         wall_time_s=sum(r.wall_time_s for r in reports), t_s=cat("t_s"), q=cat("q"), qd=cat("qd"),
         q_ref=cat("q_ref"), tau_cmd_nm=cat("tau_cmd_nm"), tau_ext_nm=cat("tau_ext_nm"), force_n=cat("force_n"),
         gripper_width_m=cat("gripper_width_m"), stage=cat("stage"), saturated=sum(r.saturated for r in reports),
-        joint_opening=None, parts=tuple(reports))
+        joint_opening=None, parts=tuple(reports), trajectory=last.trajectory)
