@@ -286,3 +286,19 @@ def test_the_build_is_deterministic_and_queries_take_empty_input(box_scan, world
     assert world.state(empty).shape == (0,)
     with pytest.raises(InputError, match="shape"):
         world.distance(np.zeros((4, 2)))
+
+
+def test_gap_filling_frees_holes_between_rays_but_not_behind_a_wall():
+    from artisg.graph.collision_world import fill_gaps
+
+    states = np.full((12, 12, 12), VoxelState.FREE, np.uint8)
+    states[:, :, 8:] = VoxelState.UNKNOWN  # behind a flat boundary: never seen
+    states[:, :, 7] = VoxelState.OCCUPIED  # the wall the rays ended on
+    holes = [(3, 3, 3), (6, 2, 4), (8, 8, 2)]  # voxels no ray passed, inside the free space
+    for h in holes:
+        states[h] = VoxelState.UNKNOWN
+    filled = fill_gaps(states, 1)
+    assert all(filled[h] for h in holes)
+    assert not filled[:, :, 8:].any() and not filled[:, :, 7].any()
+    with pytest.raises(InputError, match="gap_fill_iterations"):
+        CollisionWorldParams(gap_fill_iterations=-1)

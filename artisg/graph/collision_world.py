@@ -31,6 +31,8 @@ FLOOR_Z_M = 0.0
 RAY_STEP_VOXELS = 1.0
 # Rays carved together: enough to amortise numpy's per-call cost, few enough that similar lengths share a chunk.
 RAYS_PER_CHUNK = 512
+# A closing of more iterations than this would fill doorways and the space under tables, not gaps between rays.
+MAX_GAP_FILL_ITERATIONS = 4
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,11 @@ class CollisionWorldParams:
         unknown_is_occupied: unknown voxels (never seen) are obstacles for the distance field, as MoveIt's
             octomap treats them: the planner must not drive into what the scan never looked at.
         floor_is_occupied: voxels below the floor (z < FLOOR_Z_M) are occupied.
+        gap_fill_iterations: unknown voxels inside a morphological closing of the free space (6-connected, this
+            many iterations) become free: strided rays fan apart (8 pixels at 2 m are 3 cm, more than a voxel), and
+            the unknown voxels left between them would make every base in front of a 30-frame scan's furniture
+            look blocked. A closing fills holes and gaps; it leaves flat and convex free boundaries as they are,
+            so it does not eat into what lies behind a surface. 0: none.
     """
 
     voxel_size_m: float = 0.02
@@ -60,6 +67,7 @@ class CollisionWorldParams:
     margin_m: float = 0.1
     unknown_is_occupied: bool = True
     floor_is_occupied: bool = True
+    gap_fill_iterations: int = 1
 
     def __post_init__(self):
         lo, hi = VOXEL_SIZE_RANGE_M
@@ -72,6 +80,10 @@ class CollisionWorldParams:
                 raise InputError(f"CollisionWorldParams.{name} must be a finite number >= 0 [m], got {value!r}")
         if not self.max_range_m > 0:
             raise InputError(f"CollisionWorldParams.max_range_m must be > 0 [m], got {self.max_range_m!r}")
+        if (isinstance(self.gap_fill_iterations, bool) or not isinstance(self.gap_fill_iterations, (int, np.integer))
+                or not 0 <= self.gap_fill_iterations <= MAX_GAP_FILL_ITERATIONS):
+            raise InputError(f"CollisionWorldParams.gap_fill_iterations must be an integer in [0, "
+                             f"{MAX_GAP_FILL_ITERATIONS}], got {self.gap_fill_iterations!r}")
         for name in ("pixel_stride", "min_hits"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -91,7 +103,8 @@ def build_collision_world(scan: Scan, params: CollisionWorldParams = CollisionWo
        a voxel face (`_grid_bounds`).
     3. Cast each pixel's ray: voxels it passes up to a voxel before its reading are FREE; voxels with at least
        `min_hits` readings are OCCUPIED (they win over free); the rest (behind surfaces, never in view) stay
-       UNKNOWN; below the floor is OCCUPIED (`_carve`).
+       UNKNOWN; below the floor is OCCUPIED; UNKNOWN voxels in the gaps between the rays' free space become
+       FREE (`fill_gaps`, `gap_fill_iterations`) (`_carve`).
     4. The signed distance field of the obstacles (`signed_distance`).
 
     Args:
@@ -196,7 +209,18 @@ def _carve(rays_cam, depths, poses, origin, shape, params: CollisionWorldParams)
     if params.floor_is_occupied:
         below = int(round((FLOOR_Z_M - origin[2]) / vs))  # the floor lies on this voxel face
         states[:, :, :max(below, 0)] = VoxelState.OCCUPIED
+    if params.gap_fill_iterations:
+        states[fill_gaps(states, params.gap_fill_iterations)] = VoxelState.FREE
     return states
+
+
+def fill_gaps(states: np.ndarray, iterations: int) -> np.ndarray:
+    """(nx, ny, nz) bool: the UNKNOWN voxels inside the closing (6-connected, `iterations`) of the FREE ones."""
+    from scipy import ndimage
+
+    free = states == VoxelState.FREE
+    closed = ndimage.binary_closing(free, structure=ndimage.generate_binary_structure(3, 1), iterations=iterations)
+    return closed & (states == VoxelState.UNKNOWN)
 
 
 def _sample_indices(start: np.ndarray, dirs: np.ndarray, length: np.ndarray, strides: np.ndarray) -> np.ndarray:
