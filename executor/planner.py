@@ -615,7 +615,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     boxes = obstacle_boxes(graph) + list(extra_boxes)
     pm = planning_model()
     world = getattr(graph, "collision_world", None) if cfg.scene_collision else None
-    scene = None if world is None else SceneCollision(world, pm.model, pm.data, pm.full_q, pm.finger_qpos)
+    scene = None if world is None else SceneCollision(world, pm.model, pm.data, pm.full_q, pm.arm_qpos, pm.finger_qpos)
     if scene is not None:
         from executor.scene_limit import SceneCollisionLimit
     base_clear = None if scene is None else (lambda xys, h: scene.base_clearance(xys, h) >= BASE_SCENE_CLEARANCE_M)

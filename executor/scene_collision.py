@@ -108,17 +108,18 @@ class SceneCollision:
         world: the memory's collision world (world frame).
         model: the planning model's MjModel, in the base frame (executor.ik.PlanningModel.model).
         data: an MjData of it, used for kinematics.
-        full_q: arm joints (7,) -> the model's qpos.
-        finger_qpos: qpos addresses of the two finger joints.
+        full_q: arm joints (7,) -> the model's qpos (the fingers as the planning model holds them).
+        arm_qpos, finger_qpos: qpos addresses of the seven arm joints and of the two finger joints.
         spheres: the arm's spheres, fitted on a model with the same body ids.
     """
 
-    def __init__(self, world: CollisionWorld, model: mujoco.MjModel, data: mujoco.MjData, full_q, finger_qpos,
-                 spheres: ArmSpheres | None = None):
+    def __init__(self, world: CollisionWorld, model: mujoco.MjModel, data: mujoco.MjData, full_q, arm_qpos,
+                 finger_qpos, spheres: ArmSpheres | None = None):
         self.world = world
         self.model = model
         self.data = data
         self.full_q = full_q
+        self.arm_qpos = np.asarray(arm_qpos)
         self.finger_qpos = np.asarray(finger_qpos)
         self.spheres = spheres or panda_spheres()
         self.T_world_base = np.eye(4)
@@ -138,17 +139,25 @@ class SceneCollision:
                       finger_width_m: float | None = None) -> np.ndarray:
         """Sphere centres [m] in the world, (K, S, 3), for configurations (K, 7)."""
         idx = self.index(bodies)
+        body_ids = self.spheres.body_ids[idx]
+        used, which = np.unique(body_ids, return_inverse=True)
         q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
-        out = np.empty((len(q_arm), len(idx), 3))
+        qpos = np.repeat(self.full_q(np.zeros(7))[None], len(q_arm), axis=0)
+        qpos[:, self.arm_qpos] = q_arm
+        if finger_width_m is not None:
+            qpos[:, self.finger_qpos] = 0.5 * float(finger_width_m)
+        pos = np.empty((len(q_arm), len(used), 3))
+        rot = np.empty((len(q_arm), len(used), 9))
         m, d = self.model, self.data
-        for k, q in enumerate(q_arm):
-            d.qpos[:] = self.full_q(q)
-            if finger_width_m is not None:
-                d.qpos[self.finger_qpos] = 0.5 * float(finger_width_m)
+        for k in range(len(q_arm)):  # kinematics per configuration; the spheres' transforms all at once below
+            d.qpos[:] = qpos[k]
             mujoco.mj_kinematics(m, d)
-            out[k] = self.spheres.centres_in(d, idx)
-        R, t = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
-        return out @ R.T + t
+            pos[k] = d.xpos[used]
+            rot[k] = d.xmat[used]
+        R = rot.reshape(len(q_arm), len(used), 3, 3)[:, which]  # (K, S, 3, 3)
+        out = np.einsum("ksij,sj->ksi", R, self.spheres.centres_body_m[idx]) + pos[:, which]
+        Rw, t = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
+        return out @ Rw.T + t
 
     def clearance(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
                   finger_width_m: float | None = None) -> SceneHit:

@@ -47,6 +47,9 @@ class OpenResult:
         real_time_factor: simulated seconds per wall second during execution.
         stances: the base's stances (executor.stances): 2 where the door was pulled part way, let go and
             taken again after the mobile base drove; 0 if planning failed.
+        clearance_m: per planned move, the smallest clearance of the arm to the memory's collision world [m]
+            (executor.planner.OpenPlan.clearance_m; a second stance's moves as "stance2/<move>"); empty
+            without a collision world.
     """
 
     success: bool
@@ -62,6 +65,7 @@ class OpenResult:
     timings_s: dict = field(default_factory=dict)
     real_time_factor: float = math.nan
     stances: int = 0
+    clearance_m: dict = field(default_factory=dict)
     plan: object = field(default=None, repr=False, compare=False)  # the StancePlan (not in as_dict)
     report: object = field(default=None, repr=False, compare=False)  # the ExecutionReport (not in as_dict)
 
@@ -195,6 +199,9 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.element_id = plan.first.element_id
     result.plan = plan
     result.stances = len(plan.stances)
+    for k, stance in enumerate(plan.stances):
+        prefix = "" if k == 0 else f"stance{k + 1}/"
+        result.clearance_m.update({prefix + name: v for name, v in stance.clearance_m.items()})
     element = graph.elements[plan.first.element_id]
     if intended_element is not None:
         joints = {j.name: j for o in scene.truth.objects for j in o.joints}
