@@ -21,7 +21,6 @@ CollisionAvoidanceLimit (arm links vs boxes). QP solver: daqp.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import mujoco
 import numpy as np
@@ -88,7 +87,7 @@ class IKTrack:
 class PlanningModel:
     """The Panda and obstacle boxes in the base frame, with mink's configuration, tasks and limits.
 
-    Not re-entrant: one instance per thread (``planning_model()`` caches one per process).
+    Not re-entrant: one instance per thread (executor.planner.Planner owns one).
     """
 
     def __init__(self):
@@ -226,12 +225,6 @@ def _self_collision_pairs(m: mujoco.MjModel) -> list[tuple[int, int, str]]:
                 continue
             pairs += [(g1, g2, m.geom(g2).name) for g1 in geoms[b1] for g2 in geoms[b2]]
     return pairs
-
-
-@lru_cache(maxsize=1)
-def planning_model() -> PlanningModel:
-    """The process's planning model (built once, ~0.1 s)."""
-    return PlanningModel()
 
 
 class DiffIK:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
@@ -26,7 +25,7 @@ from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
 from artisg.validation import check_number
 from executor.errors import CollisionError, IKFailed, PlanningError, SceneCollisionError, TargetNotFound, Unreachable
-from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, check_track, planning_model
+from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, PlanningModel, check_track
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
@@ -203,10 +202,32 @@ class OpenPlan:
     clearance_m: dict = field(default_factory=dict)
 
 
-@lru_cache(maxsize=1)
-def pinocchio_model() -> PandaPinocchio:
-    """The process's Pinocchio Panda (non-reentrant scratch data: one planner per thread)."""
-    return load_pinocchio()
+class Planner:
+    """The robot models one planner owns: the MuJoCo planning model (mink IK, collision queries; executor.ik) and
+    the Pinocchio Panda (kinematics, dynamics for the timing), both in the robot base frame.
+
+    Their scratch data is not re-entrant: one Planner per thread. Building one takes about 0.15 s the first time
+    in a process and about 12 ms after (the URDF is parsed once). ``plan_open(..., planner=None)`` builds its
+    own; pass one to plan many times (executor.stances does).
+    """
+
+    def __init__(self, pm: PlanningModel | None = None, pin_model: PandaPinocchio | None = None):
+        self.pm = pm if pm is not None else PlanningModel()
+        self.pin = pin_model if pin_model is not None else load_pinocchio()
+
+    def scene(self, graph: SceneGraph, config: PlannerConfig | None = None) -> SceneCollision | None:
+        """The arm against the memory's collision world (executor.scene_collision) on this planner's model; None
+        where the memory has none or the config turns it off."""
+        cfg = config or PlannerConfig()
+        world = getattr(graph, "collision_world", None) if cfg.scene_collision else None
+        if world is None:
+            return None
+        pm = self.pm
+        return SceneCollision(world, pm.model, pm.data, pm.full_q, pm.arm_qpos, pm.finger_qpos)
+
+    def plan_open(self, graph: SceneGraph, target: str, **kwargs) -> "OpenPlan":
+        """``plan_open`` with this planner's models."""
+        return plan_open(graph, target, planner=self, **kwargs)
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray | None:
@@ -548,7 +569,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
               config: PlannerConfig | None = None, element_id: str | None = None,
               travel_m: float | None = None, span: tuple[float, float] = (0.0, 1.0),
               extra_boxes: Sequence[ObstacleBox] = (), stow_boxes: Sequence[ObstacleBox] | None = None,
-              kept_fallback: bool = True) -> OpenPlan:
+              kept_fallback: bool = True, planner: Planner | None = None) -> OpenPlan:
     """Plan the Panda's motion to open the element ``target`` names.
 
     Args:
@@ -573,6 +594,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             where that move collides, the plan ends at the retreat as usual.
         kept_fallback: where the pull was completed along its articulation (path_repair.extend_to_range), try
             the demonstrated pull as kept after every fraction of the completed one (False: do not).
+        planner: the robot models to plan with (Planner); None: a new one.
 
     Raises:
         TargetNotFound, AmbiguousTarget: retrieval failed.
@@ -593,7 +615,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         if q_start.shape != (7,) or not FRANKA_LIMITS.within_position_limits(q_start):
             raise InputError(f"q_start must be 7 joint positions within the Franka limits, got {q_start.tolist()}")
         start_poses = (q_start,)
-    pin_model = pinocchio_model()
+    planner = planner if planner is not None else Planner()
+    pin_model = planner.pin
     timings: dict[str, float] = {}
     t_all = t0 = time.perf_counter()
 
@@ -613,9 +636,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     # Pinch a handle, or hook closed fingers into a recessed pull (a flush element on a sliding part).
     grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
     boxes = obstacle_boxes(graph) + list(extra_boxes)
-    pm = planning_model()
-    world = getattr(graph, "collision_world", None) if cfg.scene_collision else None
-    scene = None if world is None else SceneCollision(world, pm.model, pm.data, pm.full_q, pm.arm_qpos, pm.finger_qpos)
+    pm = planner.pm
+    scene = planner.scene(graph, cfg)
     if scene is not None:
         from executor.scene_limit import SceneCollisionLimit
     base_clear = None if scene is None else (lambda xys, h: scene.base_clearance(xys, h) >= BASE_SCENE_CLEARANCE_M)

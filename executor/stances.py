@@ -44,11 +44,11 @@ from artisg.memory import SceneGraph
 from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
 from executor.control import JointImpedanceController
 from executor.execute import ExecutionReport, ReflexLimits, execute, hold_until_rest
-from executor.ik import planning_model
 from executor.obstacles import ObstacleBox, obstacle_boxes
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
-from executor.planner import (APPROACH_CLEARANCE_M, LAST_RESORT_FRACTIONS, OpenPlan, PlannerConfig, door_extent,
-                              full_pull, plan_open, resolve_element)
+from executor.planner import (APPROACH_CLEARANCE_M, BASE_SCENE_CLEARANCE_M, LAST_RESORT_FRACTIONS, SCENE_CLEARANCE_M,
+                              OpenPlan, Planner, PlannerConfig, door_extent, full_pull, plan_open, resolve_element)
+from executor.scene_collision import ARM_LINKS, HAND_BODIES
 from executor.retarget import path_span
 from executor.robot_interface import MobileBase, RobotInterface, drive_pose, yaw_change_rad
 from executor.sweep import DOOR_EDGE_MARGIN_M
@@ -165,10 +165,13 @@ def drive_poses(T_world_from: np.ndarray, T_world_to: np.ndarray) -> np.ndarray:
 
 
 def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_to: np.ndarray,
-                    q_stowed: np.ndarray) -> tuple[float, str]:
+                    q_stowed: np.ndarray, planner: Planner | None = None, graph: SceneGraph | None = None,
+                    config: PlannerConfig | None = None) -> tuple[float, str]:
     """The smallest clearance [m] along the drive, and what sets it: the column's footprint (a disc of
     BASE_RADIUS_M) to each box's footprint, less BASE_CLEARANCE_M, and the stowed arm's links to the boxes
-    (planning model), less APPROACH_CLEARANCE_M. Negative: the drive would strike something."""
+    (planning model), less APPROACH_CLEARANCE_M; where ``graph`` has a collision world, also the base body
+    (less BASE_SCENE_CLEARANCE_M) and the stowed arm and hand (less SCENE_CLEARANCE_M) to the scanned scene.
+    Negative: the drive would strike something."""
     poses = drive_poses(np.asarray(T_world_from, float), np.asarray(T_world_to, float))
     xy = poses[:, :2, 3]
     best, what = math.inf, ""
@@ -176,7 +179,15 @@ def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_
         d = float(np.min(b.footprint_distance(xy))) - BASE_RADIUS_M - BASE_CLEARANCE_M
         if d < best:
             best, what = d, f"base footprint vs {b.object_id}"
-    pm = planning_model()
+    planner = planner if planner is not None else Planner()
+    pm = planner.pm
+    scene = None if graph is None else planner.scene(graph, config)
+    if scene is not None:
+        for h in np.unique(poses[:, 2, 3]):
+            on = poses[:, 2, 3] == h
+            d = float(np.min(scene.base_clearance(xy[on], float(h)))) - BASE_SCENE_CLEARANCE_M
+            if d < best:
+                best, what = d, "base body vs the scanned scene"
     for T in poses[:: max(1, len(poses) // 20)].tolist() + [poses[-1]]:
         T = np.asarray(T)
         T_base_world = np.linalg.inv(T)
@@ -184,6 +195,11 @@ def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_
         d, link, obstacle = pm.clearance(np.asarray(q_stowed, float)[None])
         if d - APPROACH_CLEARANCE_M < best:
             best, what = float(d - APPROACH_CLEARANCE_M), f"stowed arm {link} vs {obstacle}"
+        if scene is not None:
+            scene.set_base(T)
+            hit = scene.clearance(np.asarray(q_stowed, float)[None], ARM_LINKS + HAND_BODIES)
+            if hit.clearance_m - SCENE_CLEARANCE_M < best:
+                best, what = hit.clearance_m - SCENE_CLEARANCE_M, f"stowed arm: {hit.describe(graph)}"
     return best, what
 
 
@@ -197,13 +213,16 @@ def plan_open_in_stances(graph: SceneGraph, target: str, *, method: str = "memor
         graph, target, method, seed, config, element_id, travel_m: as plan_open.
         splits: arc-length fractions of the pull at which to split, in the order tried; () plans one stance only
             (an arm bolted down).
-        kwargs: passed to plan_open (q_start, encoder, rng).
+        kwargs: passed to plan_open (q_start, encoder, rng, planner: one Planner serves every stance; a new one
+            if not given).
 
     Raises:
         what plan_open raises for the single stance, when neither a split nor a shorter opening plans (and at
         once for retrieval, input and limit errors).
     """
     cfg = config or PlannerConfig()
+    if kwargs.get("planner") is None:
+        kwargs["planner"] = Planner()
     try:
         return StancePlan((plan_open(graph, target, method=method, seed=seed, config=cfg, element_id=element_id,
                                      travel_m=travel_m, kept_fallback=False, **kwargs),))
@@ -248,7 +267,7 @@ def _two_stances(graph: SceneGraph, target: str, method: str, seed: int, cfg: Pl
         except FAILURES:
             continue
         clearance, _ = drive_clearance(boxes + [leaf], first.T_world_base, second.T_world_base,
-                                       first.trajectory.q[-1])
+                                       first.trajectory.q[-1], kwargs["planner"], graph, cfg)
         if clearance < 0:
             continue
         replan = partial(_replan_second, graph, target, method, seed + 1, cfg, element_id, travel_m, float(split),
@@ -275,7 +294,8 @@ def _replan_second(graph: SceneGraph, target: str, method: str, seed: int, cfg: 
                        travel_m=travel_m, span=(split, 1.0), extra_boxes=[leaf], q_start=np.asarray(q_measured),
                        **kwargs)
     if not same_base(second.T_world_base, T_world_base):
-        clearance, what = drive_clearance(boxes + [leaf], T_world_base, second.T_world_base, q_measured)
+        clearance, what = drive_clearance(boxes + [leaf], T_world_base, second.T_world_base, q_measured,
+                                          kwargs.get("planner"), graph, cfg)
         if clearance < 0:
             raise PlanningError(f"the second stance re-planned from the measured arm stands elsewhere, and the "
                                 f"drive there is not clear ({clearance:.3f} m: {what})")

@@ -2,6 +2,7 @@
 
 import dataclasses
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -16,13 +17,17 @@ from executor.errors import AmbiguousTarget, LimitViolation, TargetNotFound, Unr
 from executor.joint_trajectory import STAGES, JointTrajectory  # noqa: E402
 from executor.obstacles import obstacle_boxes  # noqa: E402
 from executor.placement import BASE_RADIUS_M  # noqa: E402
-from executor.planner import PlannerConfig, pinocchio_model, plan_open  # noqa: E402
+from executor.planner import PlannerConfig, plan_open  # noqa: E402
+
 from executor.retarget import (  # noqa: E402
     PATH_SPACING_M, T_TIP_TCP, build_tip_path, demonstrated_pull, path_from_articulation, pull_path, truncate_path)
 from executor.retrieve import retrieve_element  # noqa: E402
 from executor.validate import validate_trajectory  # noqa: E402
 from robots.limits import FRANKA_LIMITS  # noqa: E402
-from robots.panda import Q_HOME  # noqa: E402
+from robots.panda import Q_HOME, load_pinocchio  # noqa: E402
+
+# One Pinocchio Panda for the module's tests (the planner builds its own: executor.planner.Planner).
+pinocchio_model = lru_cache(maxsize=1)(load_pinocchio)
 
 POS_TOL_M = 0.005  # IK TCP position error along the path (Pinocchio)
 ROT_TOL_RAD = np.deg2rad(3.0)

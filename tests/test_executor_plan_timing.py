@@ -1,20 +1,25 @@
 """Timing (toppra, ruckig) and the planning model's collision geometry, on small closed-form cases."""
 
 import json
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from executor.ik import planning_model
+from executor.ik import PlanningModel
 from executor.obstacles import ObstacleBox, box_from_points
-from executor.planner import pinocchio_model
+
 from executor.errors import LimitViolation, PlanningError
 from executor.timing import (DT_S, MIN_WAYPOINT_STEP_RAD, TORQUE_RATE_SHARE, assemble, contain_spline,
                              drop_sharp_corners, dwell, joint_torques, point_to_point, thin_waypoints, time_path)
 from executor.validate import validate_trajectory
 from robots.limits import FRANKA_LIMITS
-from robots.panda import Q_HOME
+from robots.panda import Q_HOME, load_pinocchio
+
+# One Pinocchio Panda for the module's tests (the planner builds its own: executor.planner.Planner).
+pinocchio_model = lru_cache(maxsize=1)(load_pinocchio)
+planning_model = lru_cache(maxsize=1)(PlanningModel)
 
 SPEED_TOL = 1e-9
 TCP_SPEED_TOL = 0.02  # sampled TCP speed over the cap, as a fraction of it

@@ -3,6 +3,7 @@ hand low in front of the base is reached with the wrist turned over, and a wall 
 reached from the lift's high heights, searched only where nothing lower reaches (executor.placement)."""
 
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -14,9 +15,12 @@ from executor.obstacles import ObstacleBox
 from executor.placement import (BASE_BODY_TOP_M, BASE_CLEARANCE_M, BASE_RADIUS_M, COARSE_TOL_FACTOR,
                                 HIGH_LIFT_HEIGHTS_M, Q_WRIST_OVER, WIDE_GRID, coarse_ik, coarse_ik_seeded,
                                 floor_blockers, ranked_bases)
-from executor.planner import pinocchio_model
+
 from executor.retarget import build_tip_path, path_from_articulation
-from robots.panda import Q_HOME
+from robots.panda import Q_HOME, load_pinocchio
+
+# One Pinocchio Panda for the module's tests (the planner builds its own: executor.planner.Planner).
+pinocchio_model = lru_cache(maxsize=1)(load_pinocchio)
 
 FRONT_Y_M = 1.0  # the handles' y in the world; their fronts face -y [m]
 HIGH_BOTTOM_M = 1.45  # a wall cabinet's underside [m]

@@ -50,6 +50,9 @@ class OpenResult:
         clearance_m: per planned move, the smallest clearance of the arm to the memory's collision world [m]
             (executor.planner.OpenPlan.clearance_m; a second stance's moves as "stance2/<move>"); empty
             without a collision world.
+        contacts: where a contact reflex stopped the run, the simulator's contacts of the robot with the scene when it
+            had stopped, "robot geom -> scene geom (scene body)" (read on the simulator's side, for the report; the
+            executor never sees them); else empty.
     """
 
     success: bool
@@ -66,6 +69,7 @@ class OpenResult:
     real_time_factor: float = math.nan
     stances: int = 0
     clearance_m: dict = field(default_factory=dict)
+    contacts: list = field(default_factory=list)
     plan: object = field(default=None, repr=False, compare=False)  # the StancePlan (not in as_dict)
     report: object = field(default=None, repr=False, compare=False)  # the ExecutionReport (not in as_dict)
 
@@ -76,6 +80,16 @@ class OpenResult:
                 d[k] = None
         d["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
         return d
+
+
+def scene_contacts(world) -> list[str]:
+    """The simulated robot's contacts with the scene now, "robot geom -> scene geom (scene body)", each pair once."""
+    out = []
+    for robot_geom, other, body in world.robot_contact_bodies():
+        text = f"{robot_geom} -> {other or '(unnamed geom)'} ({body or 'world'})"
+        if text not in out:
+            out.append(text)
+    return out
 
 
 class OpeningProbe:
@@ -238,6 +252,10 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.success = bool(report.completed and result.opening_fraction >= SUCCESS_FRACTION)
     if not report.completed:
         result.reason = f"execution: {report.reason}: {report.detail}"
+        if report.reason == "contact_force":
+            result.contacts = scene_contacts(world)
+            if result.contacts:
+                result.reason += f"; simulator contacts: {', '.join(result.contacts)}"
     elif not result.success:
         result.reason = f"opened {100 * result.opening_fraction:.0f} % of the target (needs {100 * SUCCESS_FRACTION:.0f} %)"
     return result

@@ -309,6 +309,11 @@ class FrankaSimWorld:
 
     def robot_contacts(self) -> list[tuple[str, str]]:
         """(robot geom, other geom) names of every current contact between the robot and the scene."""
+        return [(rg, og) for rg, og, _ in self.robot_contact_bodies()]
+
+    def robot_contact_bodies(self) -> list[tuple[str, str, str]]:
+        """(robot geom, other geom, other geom's body) names of every current contact between the robot and the
+        scene (ground truth: for the evaluator's reports)."""
         m, d = self.model, self.data
         out = []
         for c in d.contact[: d.ncon] if d.ncon else ():
@@ -316,7 +321,7 @@ class FrankaSimWorld:
             r1, r2 = self._robot_geom[g1], self._robot_geom[g2]
             if r1 != r2:
                 rg, og = (g1, g2) if r1 else (g2, g1)
-                out.append((m.geom(rg).name, m.geom(og).name))
+                out.append((m.geom(rg).name, m.geom(og).name, m.body(m.geom_bodyid[og]).name))
         return out
 
     # ------------------------------------------------------------------ internals
