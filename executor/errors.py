@@ -112,11 +112,13 @@ class SceneCollisionError(CollisionError):
     """A move brings an arm body into (or closer than allowed to) the scanned scene: the memory's collision world.
 
     Attributes (beyond CollisionError's): where: the body, how deep, the place in the world and the object
-    node there, if any (executor.scene_collision.SceneHit.describe).
+    node there, if any (executor.scene_collision.SceneHit.describe). point_world: that place (x, y, z) [m] in the
+    world frame (SceneHit.point_world), or None where the raiser did not give it.
     """
 
-    def __init__(self, stage: str, distance_m: float, body: str, where: str):
+    def __init__(self, stage: str, distance_m: float, body: str, where: str, *, point_world=None):
         self.where = where
+        self.point_world = None if point_world is None else tuple(float(v) for v in point_world)
         PlanningError.__init__(self, f"{stage}: {where}")
         self.stage = stage
         self.distance_m = distance_m

@@ -381,7 +381,8 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision |
         if scene is not None:
             hit = scene.clearance(q[None], ARM_LINKS + HAND_BODIES)
             if hit.clearance_m < SCENE_CLEARANCE_M:
-                err = SceneCollisionError("start", hit.clearance_m, hit.body, hit.describe(graph))
+                err = SceneCollisionError("start", hit.clearance_m, hit.body, hit.describe(graph),
+                                          point_world=hit.point_world)
                 continue
         return q, None
     return None, err
@@ -406,7 +407,8 @@ def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice
         if scene is not None:
             hit = scene.path_clearance(q_path[sl], bodies_for(stage))
             if hit.clearance_m < SCENE_CLEARANCE_M:
-                raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph))
+                raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph),
+                                          point_world=hit.point_world)
 
 
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
@@ -452,7 +454,8 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     if scene is not None:
         hit = scene.path_clearance(seg.q, bodies_for(stage))
         if hit.clearance_m < SCENE_CLEARANCE_M:
-            raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph))
+            raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph),
+                                      point_world=hit.point_world)
     return seg, clearance2
 
 
@@ -468,7 +471,8 @@ def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = No
     for name, seg, (w0, w1) in parts:
         hit = scene.path_clearance(seg.q, bodies_for(name), finger_width_m=min(w0, w1))
         if hit.clearance_m < SCENE_CLEARANCE_M:
-            raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph))
+            raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph),
+                                      point_world=hit.point_world)
         out[name] = min(out.get(name, np.inf), round(hit.clearance_m, 4))
     return out
 
