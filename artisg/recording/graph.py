@@ -12,6 +12,8 @@ e.g. "graph_built" for the graph before refinement, replaces "graph" in every pa
     world/graph/topk/<object id>        Points3D at the camera centres of the object's top-k frames (with a scan)
     graph/topk                          TextLog on the `frame` timeline at each selected frame (with a scan)
     graph/summary                       TextDocument
+    world/graph/collision/...           the memory's collision world, where it has one (artisg.recording.world:
+    graph/collision                     occupied voxels, the unknown frontier, a TextDocument)
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def _strided(points: np.ndarray) -> np.ndarray:
     return points[:: int(np.ceil(len(points) / MAX_POINTS_PER_NODE))]
 
 
-def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None, root: str = "graph") -> None:
+def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None, root: str = "graph",
+                 collision_world: bool = True) -> None:
     """Record `graph` (static entities, listed in the module docstring).
 
     Args:
@@ -44,6 +47,8 @@ def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None, root: str 
         scan: the artisg.scan.Scan it was built from, to mark each object's top-k frames
             (graph.meta["selected_frames"]); optional.
         root: the entity name of the graph: world/<root>/... and <root>/summary (one plain name).
+        collision_world: also record the graph's collision world (artisg.recording.world.record_collision_world;
+            a recording logs one world object once).
     """
     if not recorder.enabled:
         return
@@ -114,6 +119,10 @@ def record_graph(recorder: Recorder, graph: SceneGraph, *, scan=None, root: str 
                                                                  radii=0.004), static=True)
     if scan is not None:
         _record_topk(recorder, graph, scan, root)
+    if collision_world and graph.collision_world is not None:
+        from artisg.recording.world import record_collision_world
+
+        record_collision_world(recorder, graph.collision_world, root=root)
     recorder.log(f"{root}/summary", rr.TextDocument(graph.summary()), static=True)
 
 

@@ -37,3 +37,8 @@ def label_color(label: str) -> tuple[int, int, int]:
         return ELEMENT_KIND_COLORS[label]
     h = int.from_bytes(hashlib.sha1(label.encode()).digest()[:4], "big")
     return indexed_color(h)
+# The collision world (artisg.recording.world): occupied voxels (shaded by height), the unknown frontier.
+OCCUPIED_COLOR = (170, 175, 190)
+UNKNOWN_COLOR = (120, 80, 200)
+CONTACT_COLOR = (255, 30, 30)  # a contact reflex's stop, a planning failure's scene collision
+FLOOR_BAND_COLOR = (110, 110, 110)  # arm spheres the floor slab judges, not the voxels

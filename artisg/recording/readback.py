@@ -94,3 +94,19 @@ def component_rows(path: str | os.PathLike, entity_path: str, component: str, ti
         for t, v in zip(times, _plain(batch.column(names.index(component)))):
             out[t] = v
     return dict(sorted(out.items()))
+
+
+def static_component(path: str | os.PathLike, entity_path: str, component: str):
+    """One component of one entity's static rows: the Python value of the last static row that holds it (e.g. a
+    list of [x, y, z] for "Points3D:positions"), or None. `entity_path` with a leading "/"."""
+    from rerun.chunk import RrdReader
+
+    out = None
+    for chunk in RrdReader(Path(path)).stream().to_chunks():
+        if chunk.entity_path != entity_path or not chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if component in batch.schema.names:
+            values = [v for v in _plain(batch.column(batch.schema.names.index(component))) if v is not None]
+            out = values[-1] if values else out
+    return out

@@ -51,6 +51,7 @@ class Recorder:
         self.path = path
         self._stream = stream
         self._closed = False
+        self._logged: dict[int, tuple[object, str]] = {}
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -121,6 +122,16 @@ class Recorder:
         rr = self.rr
         index = rr.TimeColumn(timeline, duration=times) if seconds else rr.TimeColumn(timeline, sequence=times)
         self._stream.send_columns(entity_path, indexes=[index], columns=columns)
+
+    def logged_before(self, obj, entity_path: str) -> str | None:
+        """Where this recording logged `obj` (the same object, by identity) before, or None; a first call
+        remembers `entity_path` for it (and keeps the object alive, so that its identity stays its own).
+        For large data two recorders would log alike (the memory's collision world under two graphs)."""
+        seen = self._logged.get(id(obj))
+        if seen is not None and seen[0] is obj:
+            return seen[1]
+        self._logged[id(obj)] = (obj, entity_path)
+        return None
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
