@@ -18,9 +18,18 @@ Entities (times in [s] from the first executed period):
                                         probe; absent when the report has none, e.g. on a real robot)
     execution/opening/{reached,target}  Scalars at the end: the evaluator's reached opening and its target
     execution/result                    TextDocument: the final result document (JSON), static
+    execution/contact                   TextLog (WARN) at the stop time of a contact reflex (reason "contact_force"):
+                                        the contacts (OpenResult.contacts: "robot geom -> scene geom (body)", the
+                                        simulator's) and the TCP's world position
+    world/contact                       Points3D at the stop time of a contact reflex: the TCP, labelled with the
+                                        contacts
 
 Joint scalars are logged at SCALAR_RATE_HZ (the force at the full control rate, so no contact spike is lost).
-`record_open` adds the plan (tip path, base, retrieval) for ``artisg open``.
+`record_open` adds the plan (tip path, base, retrieval) for ``artisg open``, the planned moves' clearance to the
+memory's collision world (artisg.recording.world.record_clearance: world/plan/clearance/<move>, plan/clearance),
+and for a planning failure with a scene collision (executor.errors.SceneCollisionError), at sim_time 0:
+    plan/scene_collision                TextLog (WARN): the move and where it meets the scene (the error's `where`)
+    world/plan/scene_collision          Points3D at the place it names (SceneCollisionError.point_world), labelled
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ import json
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from artisg.recording.palette import EXECUTED_COLOR, PLANNED_COLOR
+from artisg.recording.palette import CONTACT_COLOR, EXECUTED_COLOR, PLANNED_COLOR
 from artisg.recording.recorder import SIM_TIME, Recorder
 
 SCALAR_RATE_HZ = 200.0
@@ -41,6 +50,7 @@ LINK_FRAMES = tuple(f"panda_link{i}" for i in range(8)) + ("panda_hand", "panda_
 LINK_MESHES = {**{f"panda_link{i}": (f"link{i}.stl", 0.0) for i in range(8)}, "panda_hand": ("hand.stl", 0.0),
                "panda_leftfinger": ("finger.stl", 0.0), "panda_rightfinger": ("finger.stl", np.pi)}
 MESH_COLOR = (200, 200, 210)
+CONTACT_MARK_RADIUS_M = 0.03  # the sphere marking a contact reflex's TCP or a planning failure's scene collision
 
 
 def _stride(dt_s: float, rate_hz: float) -> int:
@@ -77,7 +87,7 @@ def _scalars(recorder: Recorder, path: str, t: np.ndarray, values: np.ndarray) -
 
 def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, limits=None,
                      hand_force_limit_n: float | None = None, meshes: bool = True, robot_path: str = "world/robot",
-                     t0_s: float | None = None) -> None:
+                     t0_s: float | None = None, contacts=None) -> None:
     """Record one execution of `trajectory` (executor.joint_trajectory.JointTrajectory) as `report` tells it.
 
     Args:
@@ -93,6 +103,8 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
         robot_path: the entity the robot is drawn under (one per stance of a mobile base).
         t0_s: the robot time [s] that is 0 on the timeline (default: the report's first period): a later
             stance continues the timeline of the first.
+        contacts: what the robot touched when a contact reflex stopped it (OpenResult.contacts, strings), named in
+            the contact mark (execution/contact, world/contact) a report with reason "contact_force" gets.
     """
     if not recorder.enabled:
         return
@@ -174,7 +186,46 @@ def record_execution(recorder: Recorder, trajectory, report, *, pin_model=None, 
     starts = np.r_[0, np.flatnonzero(np.diff(stage)) + 1]
     names = [str(report.stage_names[stage[k]]) for k in starts]
     recorder.send_columns("execution/stage", SIM_TIME, t[starts], rr.TextLog.columns(text=names), seconds=True)
+    if getattr(report, "reason", None) == "contact_force":
+        T_base_tcp = _fk(pin_model, _full_q(pin_model, q[-1:], width[-1:]), [tcp_id])[0, 0]
+        _record_contact(recorder, report, float(t[-1]), (T_world_base @ T_base_tcp)[:3, 3], names[-1], contacts)
     _record_outcome(recorder, report, float(t[-1]))
+
+
+def _record_contact(recorder: Recorder, report, t_stop: float, tcp_world: np.ndarray, stage: str, contacts) -> None:
+    """The contact reflex's stop on `sim_time`: execution/contact (text) and world/contact (the TCP)."""
+    rr = recorder.rr
+    touched = ", ".join(str(c) for c in contacts or ()) or "no contacts reported"
+    x, y, z = (float(v) for v in tcp_world)
+    text = (f"contact reflex at {t_stop:.3f} s in the {stage}: {touched}; TCP at ({x:.3f}, {y:.3f}, {z:.3f}) m; "
+            f"{report.detail}")
+    recorder.set_time(SIM_TIME, seconds=t_stop)
+    recorder.log("execution/contact", rr.TextLog(text, level="WARN"))
+    recorder.log("world/contact", rr.Points3D([tcp_world], radii=CONTACT_MARK_RADIUS_M, colors=CONTACT_COLOR,
+                                              labels=[f"contact: {touched}"], show_labels=True))
+    recorder.reset_time()
+
+
+def record_scene_collision(recorder: Recorder, error=None, reason: str | None = None) -> None:
+    """A planning failure's scene collision at sim_time 0: plan/scene_collision (text: the error's stage and
+    `where`, else `reason` as given) and, where the error names the place (point_world), world/plan/scene_collision.
+
+    Args:
+        recorder: where to log; returns at once when disabled.
+        error: the executor.errors.SceneCollisionError, or None.
+        reason: the result's reason text, logged when there is no error object (nothing is parsed from it).
+    """
+    if not recorder.enabled or (error is None and not reason):
+        return
+    rr = recorder.rr
+    text = f"planning: the {error.stage} move meets the scene: {error.where}" if error is not None else str(reason)
+    recorder.set_time(SIM_TIME, seconds=0.0)
+    recorder.log("plan/scene_collision", rr.TextLog(text, level="WARN"))
+    point = getattr(error, "point_world", None)
+    if point is not None:
+        recorder.log("world/plan/scene_collision", rr.Points3D([point], radii=CONTACT_MARK_RADIUS_M,
+                                                               colors=CONTACT_COLOR, labels=[text], show_labels=True))
+    recorder.reset_time()
 
 
 def _record_outcome(recorder: Recorder, report, t_end: float) -> None:
@@ -203,7 +254,8 @@ def record_result(recorder: Recorder, result: dict, *, t_end: float | None = Non
         recorder.reset_time()
 
 
-def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, pin_model=None) -> None:
+def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, pin_model=None,
+                error=None) -> None:
     """Record one ``artisg open``: the plan, its execution and the evaluator's result.
 
     Args:
@@ -214,8 +266,11 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
             its ``parts`` one per executed stance), or None when it was not executed.
         result: the result document (artisg.eval.open_eval.OpenResult.as_dict(): success, opening,
             opening_target, reason...).
-        graph: the scene graph the plan came from, recorded with artisg.recording.graph.record_graph.
+        graph: the scene graph the plan came from, recorded with artisg.recording.graph.record_graph (its
+            collision world too), and the plan's clearance to that world (artisg.recording.world.record_clearance).
         pin_model: a robots.panda.PandaPinocchio to reuse.
+        error: the planning error when planning failed (plan None): a SceneCollisionError is marked at the place
+            it names; without it, a result reason naming a SceneCollisionError is logged as text.
     """
     if not recorder.enabled:
         return
@@ -228,7 +283,23 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
     stances = tuple(getattr(plan, "stances", ()))
     if stances:
         plan = stances[0]
+    if plan is None:
+        from executor.errors import SceneCollisionError
+
+        reason = str(result.get("reason") or "")
+        if isinstance(error, SceneCollisionError):
+            record_scene_collision(recorder, error)
+        elif "SceneCollisionError" in reason:
+            record_scene_collision(recorder, reason=reason)
     if plan is not None:
+        if pin_model is None:
+            from robots.panda import load_pinocchio
+
+            pin_model = load_pinocchio()
+        if graph is not None:
+            from artisg.recording.world import record_clearance
+
+            record_clearance(recorder, stances or (plan,), graph, pin_model=pin_model)
         bases = [np.asarray(p.T_world_base, dtype=float)[:3, 3] for p in (stances or (plan,))]
         recorder.log("world/plan/base", rr.Points3D(bases, radii=0.04, colors=PLANNED_COLOR,
                                                     labels=["Panda base"] if len(bases) == 1 else
@@ -250,9 +321,11 @@ def record_open(recorder: Recorder, plan, report, result: dict, *, graph=None, p
         if report is not None:
             parts = getattr(report, "parts", None) or (report,)
             t0 = float(report.t_s[0]) if len(report.t_s) else None
+            contacts = result.get("contacts") if getattr(report, "reason", None) == "contact_force" else None
             for k, (p, part) in enumerate(zip(stances or (plan,), parts)):
                 record_execution(recorder, p.trajectory, part, pin_model=pin_model, t0_s=t0,
-                                 robot_path="world/robot" if k == 0 else f"world/robot_stance{k + 1}")
+                                 robot_path="world/robot" if k == 0 else f"world/robot_stance{k + 1}",
+                                 contacts=contacts)
             t_s = np.asarray(report.t_s)
             t_end = float(t_s[-1] - t_s[0]) if len(t_s) else 0.0
     record_result(recorder, result, t_end=t_end)
