@@ -17,6 +17,10 @@ from artisg.memory.articulation import Articulation, Trajectory, real_array
 NODE_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:/-]{1,128}$")
 ElementSource = Literal["seen", "interaction"]
 ELEMENT_SOURCES: tuple[str, ...] = ("seen", "interaction")
+# A joint state may exceed its articulation's range by this share of the range, plus the absolute slack below
+# (float rounding of a value written as the range, a range refitted a little smaller): beyond, it is refused.
+JOINT_STATE_RANGE_TOLERANCE = 0.01
+JOINT_STATE_ABS_TOLERANCE = 1e-6  # [rad or m]
 
 
 def check_node_id(node_id: str) -> str:
@@ -25,6 +29,33 @@ def check_node_id(node_id: str) -> str:
             f"node id {reprlib.repr(node_id)} is not allowed: use 1-128 characters of letters, digits and _ . : / -"
         )
     return node_id
+
+
+def check_joint_state(element_id: str, articulation: Articulation | None, value) -> float:
+    """The joint state `value` of element `element_id` as a float [rad for a revolute, m for a prismatic
+    articulation, from closed]: a finite real number in [0, range] (JOINT_STATE_RANGE_TOLERANCE of the range and
+    JOINT_STATE_ABS_TOLERANCE beyond it allowed); 0 for an element without an articulation (nothing to measure it
+    along).
+
+    Raises:
+        GraphError: one line naming the element, the value and the bounds.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise GraphError(f"element {element_id}: joint_state must be a real number, got {reprlib.repr(value)}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise GraphError(f"element {element_id}: joint_state must be finite, got {v}")
+    if articulation is None:
+        if v != 0.0:
+            raise GraphError(f"element {element_id}: joint_state {v:g} needs an articulation to stand open along; "
+                             f"the element has none (joint_state must be 0)")
+        return 0.0
+    unit = "rad" if articulation.type == "revolute" else "m"
+    hi = articulation.range * (1.0 + JOINT_STATE_RANGE_TOLERANCE) + JOINT_STATE_ABS_TOLERANCE
+    if not (0.0 <= v <= hi):
+        raise GraphError(f"element {element_id}: joint_state {v:g} {unit} is outside [0, {articulation.range:g}] "
+                         f"{unit}, its articulation's range")
+    return v
 
 
 def _points(name: str, value) -> np.ndarray:
@@ -90,6 +121,10 @@ class ElementNode:
         trajectory: the demonstrated tip trajectory, once demonstrated.
         source: "seen" (found in the static scan) or "interaction" (discovered by a demonstration).
         n_demonstrations: how many demonstrations contributed to the articulation.
+        joint_state: how far the articulation stands open now, from closed [rad for a revolute, m for a prismatic
+            one], as the robot last left it (the opening its executor measured: executor.opened_parts); 0 = as
+            scanned (closed). In [0, articulation.range] (check_joint_state); 0 without an articulation. Only the
+            execution side writes it; the points, the articulation and the collision world stay as scanned.
     """
 
     id: str
@@ -101,6 +136,7 @@ class ElementNode:
     trajectory: Trajectory | None = None
     source: ElementSource = "seen"
     n_demonstrations: int = 0
+    joint_state: float = 0.0
 
     def __post_init__(self):
         check_node_id(self.id)
@@ -119,6 +155,7 @@ class ElementNode:
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or n < 0:
             raise GraphError(f"element {self.id}: n_demonstrations must be an integer >= 0, got {reprlib.repr(n)}")
         self.n_demonstrations = int(self.n_demonstrations)
+        self.joint_state = check_joint_state(self.id, self.articulation, self.joint_state)
         self.feature = _feature(f"element {self.id}", self.feature)
         self.points = _points(f"element {self.id}", self.points)
 

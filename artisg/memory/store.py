@@ -7,6 +7,8 @@ A memory file is one NumPy ``.npz`` archive (a zip) that needs no pickle:
 - one array member per point cloud, feature vector and trajectory, named in the JSON;
 - (version 2) member ``world.state``: the collision world's voxel states, uint8 (nx, ny, nz), described by the
   JSON's ``collision_world`` entry (origin, voxel size, unknown policy); its distance field is not stored.
+- an element's optional ``joint_state``: how far it stands open [rad or m from closed], as the robot left it;
+  absent (every file before it, and a closed element) = 0.
 
 Version 1 files (no collision world) still load, with ``collision_world=None``; saving writes version 2.
 
@@ -391,6 +393,8 @@ def _to_structure(graph: SceneGraph) -> tuple[dict, dict[str, np.ndarray]]:
                 "range": a.range,
                 "residual": a.residual,
             }
+        if e.joint_state:  # optional: a closed element (as scanned) has no key, as every memory before it
+            entry["joint_state"] = e.joint_state
         if e.trajectory is not None:
             tr = e.trajectory
             entry["trajectory"] = {
@@ -543,6 +547,7 @@ def _element_node(entry: dict, eid: str, parent: str, array: ArrayReader) -> Ele
         trajectory=None if traj is None else _trajectory(_object(traj, f"{where} trajectory"), where, array),
         source=_string(entry.get("source", "seen"), f"{where} source"),
         n_demonstrations=_integer(entry.get("n_demonstrations", 0), f"{where} n_demonstrations"),
+        joint_state=_number(entry.get("joint_state", 0.0), f"{where} joint_state"),
     )
 
 
