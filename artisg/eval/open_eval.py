@@ -180,9 +180,40 @@ def match_element(scene: SimScene, point_world: np.ndarray) -> tuple[ElementTrut
     return best
 
 
+def scene_joint_positions(world, scene: SimScene) -> dict[str, float]:
+    """Every articulated scene joint's position in the simulated `world` now [rad or m], by MuJoCo name
+    (simulator side: the evaluator's persistent state of a room)."""
+    return {j.name: float(world.joint_position(j.name)) for rec in scene.records for j in rec.joints}
+
+
+def set_scene_joints(world, scene: SimScene, positions: dict[str, float]) -> None:
+    """Put the scene joints of the simulated `world` (FrankaSimWorld) at `positions` [rad or m] by MuJoCo name,
+    at rest, each clipped to its [closed, open] range (simulator side; the executor learns nothing of it).
+
+    Raises:
+        InputError: a name that is no articulated joint of the scene, or a value that is not a finite number.
+    """
+    import mujoco
+
+    ranges = {j.name: (j.closed, j.open) for rec in scene.records for j in rec.joints}
+    model, data = world.model, world.data
+    for name, value in positions.items():
+        if name not in ranges:
+            raise InputError(f"scene joint {name!r} is no articulated joint of scene {scene.name!r}; joints: "
+                             f"{', '.join(sorted(ranges)) or 'none'}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"scene joint {name!r}: position must be a finite number [rad or m], got {value!r}")
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        lo, hi = sorted(ranges[name])
+        data.qpos[model.jnt_qposadr[jid]] = min(max(float(value), lo), hi)
+        data.qvel[model.jnt_dofadr[jid]] = 0.0
+    mujoco.mj_forward(model, data)
+
+
 def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "memory", seed: int = 0,
              intended_element: ElementTruth | None = None, opening_target: float | None = None,
-             element_id: str | None = None, travel_m: float | None = None, progress: bool = False) -> OpenResult:
+             element_id: str | None = None, travel_m: float | None = None, progress: bool = False,
+             scene_joints: dict[str, float] | None = None) -> OpenResult:
     """Plan `target` from `graph`, execute it in `scene` on a simulated Franka, and score it.
 
     Args:
@@ -192,6 +223,11 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
             element's demonstrated range (or TARGET_FRACTION_OF_RANGE of the joint range).
         element_id, travel_m: passed to executor.planner.plan_open (plan for this graph element
             instead of retrieving the text; how far a generated path moves the grasp point [m]).
+        scene_joints: the simulator's state of the room (a sequence of tasks in one scene,
+            artisg.eval.scene_sequence): the scene joints' positions [rad or m] by MuJoCo name where the
+            run starts (others closed), updated in place to where every scene joint stands when the run
+            ends (unchanged where nothing was executed). None: every joint starts closed. The planner
+            never sees it; the opening is measured from where the target's joint starts.
     """
     from executor.stances import execute_stances, plan_open_in_stances
 
@@ -232,9 +268,13 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.opening_target = float(opening_target)
     world = FrankaSimWorld(scene, plan.first.T_world_base, q_start=plan.first.trajectory.q[0],
                            mobile_base=len(plan.stances) > 1)
+    if scene_joints:
+        set_scene_joints(world, scene, scene_joints)
     closed = world.joint_position(joint.name)
     probe = OpeningProbe(world, joint.name, closed)
     report = execute_stances(plan, probe, progress=progress)
+    if scene_joints is not None:
+        scene_joints.update(scene_joint_positions(world, scene))
     series = probe.series(len(report.t_s))
     parts = report.parts
     if parts:
