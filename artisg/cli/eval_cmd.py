@@ -65,6 +65,9 @@ def add_parser(verbs) -> None:
     t.add_argument("--json", action="store_true", help="print one JSON document")
     add_record_options(t)
     t.set_defaults(run=_tracking)
+    from artisg.cli import eval_scene_cmd
+
+    eval_scene_cmd.add_parser(sub)  # `eval scene`: sequential tasks in whole scenes
 
 
 def _check_choices(option: str, noun: str, given, allowed) -> None:
