@@ -38,6 +38,9 @@ def add_parser(sub) -> None:
                    help="demonstration camera rate [Hz] (default the demonstrator's 30; 15 renders in half the time)")
     s.add_argument("--max-elements", type=arguments.int_in(1, ELEMENTS_MAX), default=None,
                    help="open only the first N elements of each scene's order (default all)")
+    s.add_argument("--compare-blind", action="store_true",
+                   help="also run each scene's order on the same memory never told what stands open (the executor "
+                        "before joint states), and report both")
     s.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(s)
     s.set_defaults(run=_scene)
@@ -56,7 +59,7 @@ def _scene(args) -> int:
     run, _ = open_run(args, "eval-scene")
     report = run_scene_sequences(args.n_scenes, families=args.scenes, seed=args.seed, workers=args.workers,
                                  scan_frames=args.frames, demo_fps=args.demo_fps, max_elements=args.max_elements,
-                                 progress=not args.json)
+                                 compare_blind=args.compare_blind, progress=not args.json)
     o = report["overall"]
     finish_run(run, report, summary=f"{args.n_scenes} scene(s), {o['successes']}/{o['n']} openings in sequence")
     if args.json:

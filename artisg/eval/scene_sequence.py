@@ -21,6 +21,7 @@ the executor are seeded by the scene seed.
 
 from __future__ import annotations
 
+import copy
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -101,12 +102,27 @@ def _say(text: str, enabled: bool) -> None:
         sys.stderr.flush()
 
 
+def build_scene_memory(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps: float | None = None,
+                       max_elements: int | None = None):
+    """The memory of the case's scene with the first `max_elements` (None: all) of its order demonstrated: scan
+    (`scan_frames`), graph, one demonstration each (at `demo_fps`, None: the demonstrator's), refinement."""
+    from artisg.sim.demonstrator import DEFAULT_FPS
+    from artisg.sim.memory_builder import build_memory
+    from artisg.sim.scene import build_scene
+
+    order = list(case.order if max_elements is None else case.order[:max_elements])
+    return build_memory(build_scene(case.family, seed=case.seed), seed=case.seed, n_frames=scan_frames,
+                        elements=order, demo_fps=DEFAULT_FPS if demo_fps is None else demo_fps, progress=False).graph
+
+
 def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps: float | None = None,
-                 max_elements: int | None = None, memory=None, log: bool = False) -> dict:
+                 max_elements: int | None = None, memory=None, blind: bool = False, log: bool = False) -> dict:
     """Build the scene's memory (every opener demonstrated), then open the first `max_elements` (None: all) of
     the case's order in turn in one simulated room (module doc). {"case", "steps": [...], "memory_error"?}.
-    `memory`: the scene's memory already built so (a SceneGraph, changed in place: its joint states); None:
-    built here with `scan_frames` scan frames and demonstrations at `demo_fps` (None: the demonstrator's).
+    `memory`: the scene's memory already built so (build_scene_memory; a SceneGraph, changed in place: its joint
+    states); None: built here with `scan_frames` scan frames and demonstrations at `demo_fps`.
+    `blind`: the executor as before joint states: the memory is never told what stands open (each step's measured
+    joint_state is reported, not written) and plans see the room as scanned; the simulated room is the same.
 
     Each step: position (1-based), element (true id), kind, node (the memory's element), success, reason,
     opening_fraction (the simulator's, the score), joint_state (what the executor measured and the memory now
@@ -114,8 +130,6 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     their range, when the step started) and believed_open (those the memory said were open).
     """
     from artisg.eval.open_eval import MATCH_DISTANCE_M, run_open, task_opening
-    from artisg.sim.demonstrator import DEFAULT_FPS
-    from artisg.sim.memory_builder import build_memory
     from artisg.sim.scene import build_scene
     from executor.opened_parts import measured_opening, record_joint_state, with_opened_parts
     from robots.panda import load_pinocchio
@@ -133,8 +147,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     if memory is None:
         _say(f"{where}: building the memory ({len(order)} demonstrations)", log)
         try:
-            memory = build_memory(scene, seed=case.seed, n_frames=scan_frames, elements=order,
-                                  demo_fps=DEFAULT_FPS if demo_fps is None else demo_fps, progress=False).graph
+            memory = build_scene_memory(case, scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements)
         except ArtisgError as exc:
             out["memory_error"] = f"{type(exc).__name__}: {exc}"
             for k, eid in enumerate(order):
@@ -165,7 +178,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
             continue
         step["node"] = node.id
         t1 = time.perf_counter()
-        plan_graph, opened = with_opened_parts(memory, exclude=(node.id,))
+        plan_graph, opened = (memory, None) if blind else with_opened_parts(memory, exclude=(node.id,))
         try:
             r = run_open(scene, plan_graph, obj.label, method=METHOD, seed=case.seed, intended_element=el_truth,
                          opening_target=task_opening(node, joint), element_id=node.id, scene_joints=sim_joints)
@@ -179,13 +192,16 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         step["timings_s"] = {"plan": round(d["timings_s"].get("plan", 0.0), 2), "step": 0.0}
         measured = None if r.report is None or node.articulation is None else \
             measured_opening(r.report, node.articulation, pin)
-        step["joint_state"] = None if measured is None else round(record_joint_state(memory, node.id, measured), 4)
+        if measured is not None and not blind:
+            measured = record_joint_state(memory, node.id, measured)
+        step["joint_state"] = None if measured is None else round(measured, 4)
         node_of[eid] = node.id
         step["timings_s"]["step"] = round(time.perf_counter() - t1, 2)
         out["steps"].append(step)
+        belief = "blind" if blind else f"{len(opened.parts)} open in the memory"
+        why = "" if step["success"] else ": " + str(step["reason"])[:300]
         _say(f"{where}: {k + 1}/{len(order)} {eid}: {'success' if step['success'] else 'FAILED'} "
-             f"({100 * (step['opening_fraction'] or 0):.0f} %, memory {step['joint_state']}, {len(opened.parts)} "
-             f"open in the memory){'' if step['success'] else ': ' + str(step['reason'])[:300]}", log)
+             f"({100 * (step['opening_fraction'] or 0):.0f} %, measured {step['joint_state']}, {belief}){why}", log)
     out["timings_s"]["total"] = round(time.perf_counter() - t0, 1)
     return out
 
@@ -205,7 +221,7 @@ def _rate(steps: list[dict]) -> dict:
 
 
 def command_line(families: Sequence[str], n_scenes: int, seed: int, workers: int, scan_frames: int,
-                 demo_fps: float | None, max_elements: int | None) -> str:
+                 demo_fps: float | None, max_elements: int | None, compare_blind: bool = False) -> str:
     """The ``artisg eval scene`` command that reruns these settings."""
     parts = ["artisg eval scene --scenes", *families, f"--n-scenes {n_scenes} --seed {seed} --workers {workers}"]
     if scan_frames != SCAN_FRAMES:
@@ -214,48 +230,77 @@ def command_line(families: Sequence[str], n_scenes: int, seed: int, workers: int
         parts.append(f"--demo-fps {demo_fps:g}")
     if max_elements is not None:
         parts.append(f"--max-elements {max_elements}")
+    if compare_blind:
+        parts.append("--compare-blind")
     return " ".join(parts)
 
 
 def run_scene_sequences(n_scenes: int, *, families: Sequence[str] = DEFAULT_FAMILIES, seed: int = 0,
                         workers: int = 1, scan_frames: int = SCAN_FRAMES, demo_fps: float | None = None,
-                        max_elements: int | None = None, progress: bool = True) -> dict:
+                        max_elements: int | None = None, compare_blind: bool = False, progress: bool = True) -> dict:
     """Run the sequences of `n_scenes` scenes of case set `seed` (module doc). {"settings", "overall",
     "by_position": {"1": rate, ...}, "by_kind": {kind: rate}, "by_open_before": {"0", "1", "2", "3+": rate},
-    "scenes": [run_sequence's], "command"}; a rate is {"n", "successes", "success_rate", "ci95"}."""
+    "scenes": [run_sequence's], "command"}; a rate is {"n", "successes", "success_rate", "ci95"}.
+    `compare_blind`: each scene's order also run blind on the same memory (run_sequence); its figures under
+    "blind" (overall, by_position, by_kind, by_open_before), its steps as each scene's "blind"."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     if max_elements is not None and (isinstance(max_elements, bool) or not isinstance(max_elements, int)
                                      or max_elements < 1):
         raise InputError(f"max_elements must be an integer >= 1 or None, got {max_elements!r}")
     cases = sequence_cases(n_scenes, families, seed)
-    args = [(c, scan_frames, demo_fps, max_elements, progress) for c in cases]
+    args = [(c, scan_frames, demo_fps, max_elements, progress, compare_blind) for c in cases]
     if workers == 1:
         rows = list(progress_bar((_run_args(a) for a in args), total=len(args), label="scenes", enabled=progress))
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
             rows = list(progress_bar(pool.map(_run_args, args), total=len(args), label="scenes", enabled=progress))
-    steps = [s for r in rows for s in r["steps"]]
-    positions = sorted({s["position"] for s in steps})
-    bins = {"0": lambda n: n == 0, "1": lambda n: n == 1, "2": lambda n: n == 2, "3+": lambda n: n >= 3}
-    return {
+    report = {
         "settings": {"families": list(families), "n_scenes": n_scenes, "seed": seed,
                      "scene_seed_block": list(scene_seed_block(seed)), "workers": workers, "scan_frames": scan_frames,
                      "demo_fps": demo_fps, "max_elements": max_elements, "method": METHOD,
+                     "compare_blind": compare_blind,
                      "success": "the joint reaches 80 % of the demonstrated opening, every earlier one left open"},
+        **_figures([s for r in rows for s in r["steps"]]),
+        "scenes": rows,
+        "command": command_line(families, n_scenes, seed, workers, scan_frames, demo_fps, max_elements,
+                                compare_blind),
+    }
+    if compare_blind:
+        report["blind"] = _figures([s for r in rows for s in r.get("blind", ())])
+    return report
+
+
+def _figures(steps: list[dict]) -> dict:
+    """overall, by_position, by_kind, by_open_before of a run's steps."""
+    positions = sorted({s["position"] for s in steps})
+    bins = {"0": lambda n: n == 0, "1": lambda n: n == 1, "2": lambda n: n == 2, "3+": lambda n: n >= 3}
+    return {
         "overall": _rate(steps),
         "by_position": {str(p): _rate([s for s in steps if s["position"] == p]) for p in positions},
         "by_kind": {k: _rate([s for s in steps if s["kind"] == k]) for k in sorted({s["kind"] for s in steps})},
         "by_open_before": {name: _rate([s for s in steps if test(len(s.get("open_before", ())))])
                            for name, test in bins.items()},
-        "scenes": rows,
-        "command": command_line(families, n_scenes, seed, workers, scan_frames, demo_fps, max_elements),
     }
 
 
 def _run_args(a) -> dict:
-    case, scan_frames, demo_fps, max_elements, log = a
-    return run_sequence(case, scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements, log=log)
+    """One scene: its sequence, and with `compare_blind` the same order again on the same memory, blind."""
+    case, scan_frames, demo_fps, max_elements, log, compare_blind = a
+    kw = dict(scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements, log=log)
+    memory = None
+    if compare_blind:
+        t0 = time.perf_counter()
+        try:
+            memory = build_scene_memory(case, scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements)
+        except ArtisgError:  # run_sequence builds it again and reports the failure per step
+            memory = None
+        built_s = time.perf_counter() - t0
+    out = run_sequence(case, memory=None if memory is None else copy.deepcopy(memory), **kw)
+    if memory is not None:
+        out.setdefault("timings_s", {})["memory"] = round(built_s, 1)
+        out["blind"] = run_sequence(case, memory=memory, blind=True, **kw)["steps"]
+    return out
 
 
 def sequence_table(report: dict) -> str:
@@ -274,9 +319,12 @@ def sequence_table(report: dict) -> str:
     lines.append(f"{'open before':16s}")
     lines += [f"{k:16s} {cell(e)}" for k, e in report["by_open_before"].items()]
     lines.append(f"{'all':16s} {cell(report['overall'])}")
+    if "blind" in report:
+        lines.append(f"{'all, blind':16s} {cell(report['blind']['overall'])}   (the same orders, the memory never "
+                     "told what stands open)")
     lines.append(f"rerun: {report['command']}")
     return "\n".join(lines)
 
 
-__all__ = ["DEFAULT_FAMILIES", "SequenceCase", "command_line", "openers", "run_scene_sequences", "run_sequence",
+__all__ = ["DEFAULT_FAMILIES", "SequenceCase", "build_scene_memory", "command_line", "openers", "run_scene_sequences", "run_sequence",
            "sequence_cases", "sequence_table"]
