@@ -107,6 +107,11 @@ BAD_STRUCTURES = {
     "duplicate id": (_set(["objects", 1, "id"], "cabinet_0"), "duplicate node id"),
     "missing key": (lambda s: s["objects"][0].pop("label"), "malformed structure"),
     "objects not a list": (_set(["objects"], {"a": 1}), "'objects' must be a JSON list"),
+    "joint state beyond the range": (_set(["elements", 0, "joint_state"], 1.5), "joint_state 1.5 rad is outside [0, 1.2]"),
+    "negative joint state": (_set(["elements", 1, "joint_state"], -0.01), "joint_state -0.01 m is outside [0, 0.3]"),
+    "joint state a string": (_set(["elements", 0, "joint_state"], "0.5"), "joint_state must be a finite number"),
+    "joint state a boolean": (_set(["elements", 0, "joint_state"], True), "joint_state must be a finite number"),
+    "joint state null": (_set(["elements", 0, "joint_state"], None), "joint_state must be a finite number"),
 }
 
 
@@ -549,3 +554,49 @@ def test_save_onto_a_directory_is_a_memory_file_error(graph, tmp_path):
     (tmp_path / "g.npz").mkdir()
     with pytest.raises(MemoryFileError, match="g.npz"):
         save_graph(graph, tmp_path / "g.npz")
+
+
+def test_joint_state_round_trip(graph, tmp_path):
+    """An element's joint state (how far it stands open, as the robot left it) is saved and loaded exactly; a closed
+    element writes no key, so a memory nothing was opened in is written as before."""
+    graph.elements["cabinet_0/handle_0"].joint_state = 0.7312
+    graph.elements["cabinet_0/handle_1"].joint_state = 0.3  # at its range
+    path = save_graph(graph, tmp_path / "g.npz")
+    back = load_graph(path)
+    assert {k: e.joint_state for k, e in back.elements.items()} == {
+        "cabinet_0/handle_0": 0.7312, "cabinet_0/handle_1": 0.3, "microwave_0/edge_0": 0.0}
+    with np.load(path, allow_pickle=False) as archive:
+        entries = json.loads(archive["graph.json"].tobytes().decode())["elements"]
+    assert [("joint_state" in e) for e in entries] == [True, True, False]
+
+
+def test_memory_without_joint_states_loads_closed(graph, tmp_path):
+    """A file written before joint states (no key) loads with every element closed."""
+    path = save_graph(graph, tmp_path / "g.npz")
+    _rewrite(path, mutate_structure=lambda s: [e.pop("joint_state", None) for e in s["elements"]])
+    assert all(e.joint_state == 0.0 for e in load_graph(path).elements.values())
+
+
+@pytest.mark.parametrize("value, expected", [
+    (float("nan"), "must be finite"), (float("inf"), "must be finite"), (-1e-3, "outside [0, 1.2] rad"),
+    (1.3, "outside [0, 1.2] rad"), ("0.5", "must be a real number"), (True, "must be a real number"),
+])
+def test_element_refuses_a_bad_joint_state(value, expected):
+    art = Articulation("revolute", [0.0, 0.0, 0.9], [0, 0, 1.0], range=1.2)
+    with pytest.raises(GraphError, match=re.escape(expected)):
+        ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", articulation=art, joint_state=value)
+    assert ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", articulation=art, joint_state=1.2 * 1.005).joint_state
+
+
+def test_joint_state_needs_an_articulation():
+    with pytest.raises(GraphError, match="needs an articulation"):
+        ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", joint_state=0.2)
+    assert ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", joint_state=0).joint_state == 0.0
+
+
+def test_save_refuses_a_joint_state_set_out_of_range(graph, tmp_path):
+    """A joint state written onto a node after construction is checked when the memory is saved."""
+    graph.elements["cabinet_0/handle_0"].joint_state = 2.0
+    with pytest.raises(GraphError, match="outside"):
+        save_graph(graph, tmp_path / "g.npz")
+    assert not (tmp_path / "g.npz").exists()
