@@ -7,7 +7,10 @@ convex hulls): points filling each body's hulls are clustered (k-means, seeded) 
 points sampled on the hulls' surfaces go to their nearest centre, and each sphere reaches the farthest
 surface point it was given. Every sampled surface point lies inside a sphere (so does the solid inside);
 between samples a sphere may miss the surface by a fraction of SURFACE_SAMPLE_SPACING_M, which the planner's
-clearance margin covers. ``ArmSpheres.overshoot_m`` says how far the spheres reach past the hulls.
+clearance margin covers. The spheres reach 1.4-5 cm past the hulls (docs/collision_world.md), too much where the
+arm passes furniture by a centimetre (a hook in a sliding door beside a fridge): the hulls' surface points
+(``hull_points_body_m``, HULL_POINT_SPACING_M apart) give the exact distance where the spheres say a body is near
+(executor.scene_collision's narrow phase).
 
 Frames: centres in each body's own frame [m]; ``centres_in`` maps them into the model's world, which for
 executor.ik's planning model is the robot base (panda_link0).
@@ -24,12 +27,16 @@ import numpy as np
 
 # Bodies covered, with the spheres each gets: link0 and link1 stand on the base (placement), link2..7 and the
 # hand move. A finger is one small box pair: 2 spheres reach it.
+# The wrist (link6, link7) comes nearest to the furniture, beside the handle: more, smaller spheres there (link7
+# at 10 reaches 2.1 cm past its hull at most, at 6 3.2 cm).
 SPHERES_PER_BODY = {"panda_link0": 8, "panda_link1": 8, "panda_link2": 8, "panda_link3": 8, "panda_link4": 8,
-                    "panda_link5": 10, "panda_link6": 8, "panda_link7": 6, "panda_hand": 8,
+                    "panda_link5": 10, "panda_link6": 12, "panda_link7": 10, "panda_hand": 8,
                     "panda_leftfinger": 2, "panda_rightfinger": 2}
 # Surface samples per body are spaced about this far apart [m]: the fit takes 0.2 s (2.5 s at 5 mm, for spheres
 # reaching past the hulls by 4.4 cm at most instead of 5.0 cm).
 SURFACE_SAMPLE_SPACING_M = 0.008
+# The narrow phase's points on each body's hulls are about this far apart [m]: 300-900 points a link.
+HULL_POINT_SPACING_M = 0.01
 KMEANS_SEED = 0  # the fit is deterministic: the same spheres every run
 KMEANS_ITERATIONS = 30
 
@@ -43,15 +50,17 @@ class ArmSpheres:
         body_ids: those bodies' ids in the model the spheres were fitted on, (S,) int.
         centres_body_m: each sphere's centre in its body's frame [m], (S, 3).
         radii_m: radii [m], (S,).
+        hull_points_body_m: per covered body (by name), points on its collision hulls in its frame [m], (P, 3).
     """
 
     body_names: tuple[str, ...]
     body_ids: np.ndarray
     centres_body_m: np.ndarray
     radii_m: np.ndarray
+    hull_points_body_m: dict
 
     def __post_init__(self):
-        for a in (self.body_ids, self.centres_body_m, self.radii_m):
+        for a in (self.body_ids, self.centres_body_m, self.radii_m, *self.hull_points_body_m.values()):
             a.setflags(write=False)
 
     def __len__(self) -> int:
@@ -108,13 +117,14 @@ def fit_arm_spheres(m: mujoco.MjModel, spheres_per_body: dict[str, int] = SPHERE
     from scipy.cluster.vq import kmeans2
 
     rng = np.random.default_rng(KMEANS_SEED)
-    names, ids, centres, radii = [], [], [], []
+    names, ids, centres, radii, hulls = [], [], [], [], {}
     for body, k in spheres_per_body.items():
         b = m.body(body).id
         geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and (m.geom_contype[g] or m.geom_conaffinity[g])]
         if not geoms:
             continue
         parts = [_geom_points(m, g, spacing_m, rng) for g in geoms]
+        hulls[body] = np.concatenate([_geom_points(m, g, HULL_POINT_SPACING_M, rng)[0] for g in geoms])
         surface = np.concatenate([p[0] for p in parts])
         solid = np.concatenate([p[1] for p in parts] + [surface])
         k = min(k, len(solid))
@@ -125,7 +135,7 @@ def fit_arm_spheres(m: mujoco.MjModel, spheres_per_body: dict[str, int] = SPHERE
             ids.append(b)
             centres.append(centre[j])
             radii.append(float(np.linalg.norm(surface[nearest == j] - centre[j], axis=1).max()))
-    return ArmSpheres(tuple(names), np.array(ids), np.array(centres), np.array(radii))
+    return ArmSpheres(tuple(names), np.array(ids), np.array(centres), np.array(radii), hulls)
 
 
 @lru_cache(maxsize=1)

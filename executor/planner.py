@@ -101,6 +101,10 @@ BASE_SCENE_CLEARANCE_M = 0.05
 # A planned move may bring a sphere this close to the scanned scene [m]: the spheres reach past the links by
 # 1-5 cm already (executor.arm_spheres), and the IK keeps them scene_limit.SCENE_MIN_DISTANCE_M off.
 SCENE_CLEARANCE_M = 0.0
+# Placement's coarse IK knows no obstacles: its arm may graze the scene where the fine IK, which keeps clear of it,
+# turns the wrist away. Only a coarse arm deeper in the scene than this drops the base [m] (a sliding door beside a
+# fridge: the coarse wrist 5-6 mm into the fridge's side at every base, the fine IK's clear of it).
+COARSE_SCENE_TOLERANCE_M = 0.03
 RESTART_NOISE_RAD = 0.15
 
 
@@ -648,7 +652,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
 
     def arm_clear(T_world_base: np.ndarray, q: np.ndarray) -> bool:
         scene.set_base(T_world_base)
-        return scene.clearance(q, ARM_LINKS).clearance_m >= SCENE_CLEARANCE_M
+        return scene.clearance(q, ARM_LINKS).clearance_m >= -COARSE_SCENE_TOLERANCE_M
     failure: Unreachable | IKFailed | CollisionError | None = None
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
     if tuple(span) != (0.0, 1.0):  # one stance's part: no shorter-opening fallbacks
@@ -720,6 +724,9 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()
                     grasp_seg, pull = _time_pull(track.q[segments[1][1]], tip, pin_model, cfg)
+                    # So is an approach that cannot reach the pre-grasp clear of the boxes and the scene.
+                    approach, clearance = _approach(pm, pin_model, ik, q_start, track.q[segments[0][1]][0],
+                                                    bool(boxes), cfg, scene, graph)
                     pull_timing_s = time.perf_counter() - t_pull
                     break
                 except (IKFailed, PlanningError) as e:  # SceneCollisionError included
@@ -739,7 +746,6 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     lap("check")
 
     q_pre, q_pull, q_ret = (q_path[sl] for _, sl in segments)
-    approach, clearance = _approach(pm, pin_model, ik, q_start, q_pre[0], bool(boxes), cfg, scene, graph)
     pre, pre_dev = _line_move(pin_model, q_pre, T_base_tcp[segments[0][1]], PREGRASP_LINE_TOL_M, cfg)
     release, retreat, dev = _time_release(pin_model, q_ret, T_base_tcp[segments[2][1]], tip, cfg)
     w_open, w_closed = tip.open_width_m, tip.closed_width_m
@@ -762,7 +768,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     clearance_m = {} if scene is None else scene_clearances(scene, parts, graph)
     traj = assemble(parts, T_world_base)
     lap("timing")
-    timings["ik"] -= pull_timing_s  # the pull's timing ran inside the base loop: count it as timing
+    timings["ik"] -= pull_timing_s  # the pull's and the approach's timing ran inside the base loop: count it as timing
     timings["timing"] += pull_timing_s
 
     validation = validate_trajectory(traj, pin_model, q_start=q_start)

@@ -8,10 +8,18 @@ and what it never saw (unknown voxels) counts as occupied, as MoveIt's octomap t
 Which bodies are checked where (``bodies_for``):
 - links 2..7 in every move, as against the boxes: they stay clear of the target too, whose handle the hand
   holds at least a hand's length in front of them;
-- the hand and fingers only in the approach and the stow, the moves that end or start a pre-grasp back-off
-  away from the target (in the pre-grasp, grasp, pull, release and retreat they are at the handle);
+- the hand only in the approach and the stow, the moves that end or start a pre-grasp back-off away from the
+  target (in the pre-grasp, grasp, pull, release and retreat it is at the handle). Not the fingers: their
+  spheres are small, and in the approach they swing past the target's front (a rollout's
+  approach ended with a finger's sphere 2 mm into the drawer it was about to open; they reach 1.4 cm past
+  the fingers);
 - link0 and link1 stand on the base and only turn about its axis: placement keeps the base body, a column
   round them, clear (``base_clearance``).
+
+Distances are to the measured surface: the centres of the occupied (or unknown) voxels, half a voxel beyond the
+field's zero on the voxel faces (``surface_distance``). A reading lies anywhere in its voxel, so the true
+surface may be up to half a voxel nearer; the IK keeps the spheres scene_limit.SCENE_MIN_DISTANCE_M (1 cm, half
+a 2 cm voxel) off it, and the spheres themselves reach 1-5 cm past the links (executor.arm_spheres).
 
 The floor: the world holds it (readings on it, solid below it); the planning model's floor slab is exact, so
 spheres whose lowest point is within FLOOR_BAND_M of the floor are judged by the slab, not by the voxels.
@@ -32,7 +40,7 @@ from artisg.memory.collision_world import CollisionWorld
 from executor.arm_spheres import ArmSpheres, panda_spheres
 
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
-HAND_BODIES = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+HAND_BODIES = ("panda_hand",)
 BASE_BODIES = ("panda_link0", "panda_link1")
 # The hand is checked against the scene in these moves only (module docstring).
 HAND_CHECKED_STAGES = ("approach", "stow")
@@ -54,6 +62,9 @@ BASE_BODY_TOP_M = 0.39
 BASE_BODY_STEP_M = 0.05
 # ... from spheres whose lowest point is this far up [m]: clear of the floor's voxels by the placement's margin.
 BASE_BODY_BOTTOM_M = 0.1
+# Bodies whose spheres come this near the scene are measured by their hull points instead [m]: more than the
+# spheres' largest over-reach (5 cm), so that a body the spheres call clear by less is never nearer than they say.
+NARROW_PHASE_M = 0.05
 # The nearest object named in a hit is looked for within this of the point [m]; beyond, the hit is on a surface
 # no object node holds (a counter, a wall).
 NEAREST_OBJECT_M = 0.10
@@ -100,6 +111,12 @@ def nearest_object(graph: SceneGraph | None, point_world: np.ndarray) -> str:
     return f"on {best[1].label!r} ({best[1].id})"
 
 
+def surface_distance(world: CollisionWorld, points_world: np.ndarray) -> np.ndarray:
+    """Distance [m] (N,) of points (N, 3) in the world to the measured surface: the field's value plus half a
+    voxel (module docstring)."""
+    return world.distance(points_world) + 0.5 * world.voxel_size_m
+
+
 class SceneCollision:
     """Clearance of the arm's spheres to a collision world, for one planning model (not re-entrant: it uses
     the model's MjData).
@@ -135,41 +152,75 @@ class SceneCollision:
             self._index[bodies] = self.spheres.select(bodies)
         return self._index[bodies]
 
-    def centres_world(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
-                      finger_width_m: float | None = None) -> np.ndarray:
-        """Sphere centres [m] in the world, (K, S, 3), for configurations (K, 7)."""
-        idx = self.index(bodies)
-        body_ids = self.spheres.body_ids[idx]
-        used, which = np.unique(body_ids, return_inverse=True)
+    def _poses(self, q_arm: np.ndarray, body_ids: np.ndarray, finger_width_m: float | None):
+        """Base-frame positions (K, B, 3) and rotations (K, B, 3, 3) of bodies (B,) at configurations (K, 7)."""
         q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
         qpos = np.repeat(self.full_q(np.zeros(7))[None], len(q_arm), axis=0)
         qpos[:, self.arm_qpos] = q_arm
         if finger_width_m is not None:
             qpos[:, self.finger_qpos] = 0.5 * float(finger_width_m)
-        pos = np.empty((len(q_arm), len(used), 3))
-        rot = np.empty((len(q_arm), len(used), 9))
+        pos = np.empty((len(q_arm), len(body_ids), 3))
+        rot = np.empty((len(q_arm), len(body_ids), 9))
         m, d = self.model, self.data
-        for k in range(len(q_arm)):  # kinematics per configuration; the spheres' transforms all at once below
+        for k in range(len(q_arm)):  # kinematics per configuration; the points' transforms all at once after
             d.qpos[:] = qpos[k]
             mujoco.mj_kinematics(m, d)
-            pos[k] = d.xpos[used]
-            rot[k] = d.xmat[used]
-        R = rot.reshape(len(q_arm), len(used), 3, 3)[:, which]  # (K, S, 3, 3)
-        out = np.einsum("ksij,sj->ksi", R, self.spheres.centres_body_m[idx]) + pos[:, which]
+            pos[k] = d.xpos[body_ids]
+            rot[k] = d.xmat[body_ids]
+        return pos, rot.reshape(len(q_arm), len(body_ids), 3, 3)
+
+    def centres_world(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
+                      finger_width_m: float | None = None) -> np.ndarray:
+        """Sphere centres [m] in the world, (K, S, 3), for configurations (K, 7)."""
+        return self._centres(q_arm, bodies, finger_width_m)[0]
+
+    def _centres(self, q_arm, bodies, finger_width_m):
+        idx = self.index(bodies)
+        used, which = np.unique(self.spheres.body_ids[idx], return_inverse=True)
+        pos, rot = self._poses(q_arm, used, finger_width_m)
+        out = np.einsum("ksij,sj->ksi", rot[:, which], self.spheres.centres_body_m[idx]) + pos[:, which]
         Rw, t = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
-        return out @ Rw.T + t
+        return out @ Rw.T + t, used, which, pos, rot
+
+    def hull_points_world(self, body: str, pos_base: np.ndarray, rot_base: np.ndarray) -> np.ndarray:
+        """A body's hull points [m] in the world (P, 3), the body at pos_base (3,), rot_base (3, 3) in the base."""
+        p = self.spheres.hull_points_body_m[body] @ rot_base.T + pos_base
+        return p @ self.T_world_base[:3, :3].T + self.T_world_base[:3, 3]
 
     def clearance(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
                   finger_width_m: float | None = None) -> SceneHit:
-        """The closest approach over configurations (K, 7) of the named bodies' spheres (SceneHit); spheres in
-        the floor band are left to the floor slab."""
+        """The closest approach of the named bodies to the scene over configurations (K, 7) (SceneHit).
+
+        Broad phase: the bodies' spheres. Narrow phase, for every (configuration, body) whose spheres come within
+        NARROW_PHASE_M of the scene: the body's hull points instead (their smallest distance to the measured
+        surface), which the spheres over-reach by centimetres. Points in the floor band are the floor slab's.
+        """
         idx = self.index(bodies)
-        centres = self.centres_world(q_arm, bodies, finger_width_m)  # (K, S, 3)
+        centres, used, which, pos, rot = self._centres(q_arm, bodies, finger_width_m)  # (K, S, 3)
         K, S = centres.shape[:2]
         r = self.spheres.radii_m[idx]
-        d = self.world.distance(centres.reshape(-1, 3)).reshape(K, S) - r
+        d = surface_distance(self.world, centres.reshape(-1, 3)).reshape(K, S) - r
         d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
-        k, s = np.unravel_index(int(np.argmin(d)), d.shape)
+        per_body = np.full((K, len(used)), np.inf)  # (K, B): the spheres' smallest distance per body
+        for b in range(len(used)):
+            per_body[:, b] = d[:, which == b].min(axis=1)
+        best = (np.inf, "", np.zeros(3), 0)
+        for k, b in zip(*np.nonzero(per_body < NARROW_PHASE_M)):
+            name = self.spheres.body_names[idx[which == b][0]]
+            pts = self.hull_points_world(name, pos[k, b], rot[k, b])
+            pts = pts[pts[:, 2] >= FLOOR_BAND_M]
+            if not len(pts):
+                per_body[k, b] = np.inf
+                continue
+            dist = surface_distance(self.world, pts)
+            j = int(np.argmin(dist))
+            per_body[k, b] = dist[j]
+            if dist[j] < best[0]:
+                best = (float(dist[j]), name, pts[j], int(k))
+        k, b = np.unravel_index(int(np.argmin(per_body)), per_body.shape)
+        if best[0] <= per_body[k, b]:
+            return SceneHit(*best)
+        s = int(np.flatnonzero(which == b)[np.argmin(d[k, which == b])])
         c = centres[k, s]
         toward = -self.world.gradient(c[None])[0]
         n = float(np.linalg.norm(toward))
@@ -204,7 +255,7 @@ class SceneCollision:
         pts = np.concatenate([np.repeat(xy, len(z), axis=0), np.tile(z, len(xy))[:, None]], axis=1)
         # Spheres of radius R on the axis every BASE_BODY_STEP_M cover the column; the lowest reaches down to
         # BASE_BODY_BOTTOM_M on the axis only (link0's foot is 0.1 m tall, a counter's toe kick about as tall).
-        d = self.world.distance(pts).reshape(len(xy), len(z))
+        d = surface_distance(self.world, pts).reshape(len(xy), len(z))
         return d.min(axis=1) - BASE_BODY_RADIUS_M
 
 

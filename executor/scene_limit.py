@@ -1,8 +1,8 @@
 """mink's view of the scanned scene: a kinematic limit that keeps the arm's spheres off the collision world.
 
-For each sphere within SCENE_DETECTION_DISTANCE_M of the scene, the signed distance d(q) = sdf(c(q)) - r is
-linearised at the current configuration: d + n . J_c dq >= d_min, with n the field's gradient (unit, away
-from the scene) and J_c the sphere centre's translational Jacobian (mj_jac). As mink's QP reads
+For each body whose spheres come within SCENE_DETECTION_DISTANCE_M of the scene, the distance d(q) of its hull point
+nearest the measured surface is linearised at the current configuration: d + n . J_p dq >= d_min, with n the
+field's gradient (unit, away from the scene) and J_p that point's translational Jacobian (mj_jac). As mink's QP reads
 ``G dq <= h``: G = -n . J_c, h = SCENE_LIMIT_GAIN (d - d_min), and 0 once within d_min (come no closer),
 the convention of mink's CollisionAvoidanceLimit. Frames: the planning model's world is the robot base; the
 field is in the world; n is turned into the base frame.
@@ -14,46 +14,61 @@ import mink
 import mujoco
 import numpy as np
 
-from executor.scene_collision import ARM_LINKS, FLOOR_BAND_M, SceneCollision
+from executor.scene_collision import ARM_LINKS, FLOOR_BAND_M, SceneCollision, surface_distance
 
-SCENE_MIN_DISTANCE_M = 0.01  # spheres keep at least this from the scene (as the links from the boxes) [m]
+SCENE_MIN_DISTANCE_M = 0.01  # spheres keep this off the measured surface: half a 2 cm voxel (scene_collision) [m]
 SCENE_DETECTION_DISTANCE_M = 0.05  # spheres closer than this enter the QP [m]
 # Share of the remaining gap a step may close (mink's collision limit's default gain).
 SCENE_LIMIT_GAIN = 0.85
 
 
 class SceneCollisionLimit(mink.Limit):
-    """Keep the spheres of ``bodies`` SCENE_MIN_DISTANCE_M off the scene of ``scene`` (its base pose set)."""
+    """Keep the bodies ``bodies`` SCENE_MIN_DISTANCE_M off the scene of ``scene`` (its base pose set).
+
+    Per body whose spheres come within SCENE_DETECTION_DISTANCE_M of the scene, one row: at the body's hull point
+    nearest the scene (the narrow phase of executor.scene_collision), as mink's collision limit takes the
+    nearest points of two geoms.
+    """
 
     def __init__(self, scene: SceneCollision, bodies: tuple[str, ...] = ARM_LINKS):
         self.scene = scene
         self.index = scene.index(bodies)
+        self.bodies = tuple(dict.fromkeys(scene.spheres.body_names[k] for k in self.index))
         self._jac = np.zeros((3, scene.model.nv))
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.Constraint:
         del dt  # displacement units: the gap itself bounds the step
         sc, idx = self.scene, self.index
-        data = configuration.data
+        data, model = configuration.data, configuration.model
         sp = sc.spheres
-        centres_base = sp.centres_in(data, idx)
         R, t = sc.T_world_base[:3, :3], sc.T_world_base[:3, 3]
-        centres = centres_base @ R.T + t
+        centres = sp.centres_in(data, idx) @ R.T + t
         r = sp.radii_m[idx]
-        clear = sc.world.distance(centres) - r
-        near = np.flatnonzero((clear < SCENE_DETECTION_DISTANCE_M) & (centres[:, 2] - r >= FLOOR_BAND_M))
-        if not len(near):
-            return mink.Constraint()
-        grad = sc.world.gradient(centres[near]) @ R  # world -> base frame
-        norm = np.linalg.norm(grad, axis=1)
-        G = np.zeros((len(near), configuration.model.nv))
-        h = np.zeros(len(near))
-        for row, (k, n, g) in enumerate(zip(near, norm, grad)):
-            if n < 1e-9:
-                h[row] = np.inf
+        clear = surface_distance(sc.world, centres) - r
+        clear[centres[:, 2] - r < FLOOR_BAND_M] = np.inf
+        rows, bounds = [], []
+        for name in self.bodies:
+            mine = np.array([sp.body_names[k] == name for k in idx])
+            if not np.any(clear[mine] < SCENE_DETECTION_DISTANCE_M):
                 continue
-            mujoco.mj_jac(configuration.model, data, self._jac, None, centres_base[k], int(sp.body_ids[idx[k]]))
-            G[row] = -(g / n) @ self._jac
-            gap = clear[k] - SCENE_MIN_DISTANCE_M
-            h[row] = SCENE_LIMIT_GAIN * gap if gap > 0 else 0.0
-        keep = np.isfinite(h)
-        return mink.Constraint(G=G[keep], h=h[keep]) if keep.any() else mink.Constraint()
+            body = model.body(name).id
+            pts_base = sp.hull_points_body_m[name] @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+            pts = pts_base @ R.T + t
+            keep = pts[:, 2] >= FLOOR_BAND_M
+            if not keep.any():
+                continue
+            dist = surface_distance(sc.world, pts[keep])
+            j = int(np.argmin(dist))
+            if dist[j] >= SCENE_DETECTION_DISTANCE_M:
+                continue
+            g = sc.world.gradient(pts[keep][j][None])[0] @ R  # world -> base frame
+            n = float(np.linalg.norm(g))
+            if n < 1e-9:
+                continue
+            mujoco.mj_jac(model, data, self._jac, None, pts_base[keep][j], body)
+            rows.append(-(g / n) @ self._jac)
+            gap = float(dist[j]) - SCENE_MIN_DISTANCE_M
+            bounds.append(SCENE_LIMIT_GAIN * gap if gap > 0 else 0.0)
+        if not rows:
+            return mink.Constraint()
+        return mink.Constraint(G=np.array(rows), h=np.array(bounds))
