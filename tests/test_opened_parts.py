@@ -1,0 +1,325 @@
+"""What stands open (the memory's joint states) as the planner must see it: executor.opened_parts.
+
+Synthetic rooms (the fronts face -x, z up, floor at z = 0) built with tests/test_executor_plan_scenes' helpers, and
+collision worlds made from their points (CollisionWorld.from_states: each object's box occupied, the floor, the
+rest free).
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from test_executor_plan_scenes import box_points, demonstration, kitchen, tip_rotation  # noqa: E402
+
+from artisg.errors import InputError
+from artisg.features import HashingEncoder, embed_graph
+from artisg.memory import Articulation, CollisionWorld, ElementNode, ObjectNode, SceneGraph, VoxelState
+from executor.execute import ExecutionReport
+from executor.opened_parts import (measured_opening, opened_obstacles, opened_part, record_joint_state,
+                                   with_opened_parts)
+from executor.placement import BASE_RADIUS_M
+from executor.planner import Planner, plan_open
+
+VOXEL_M = 0.02
+SPACING_M = 0.01  # a scan's object clouds hold a point a centimetre or so (the builders' 3 cm leave holes)
+
+
+def hinged(g, obj_id, lo, hi, *, hinge_y, handle_y, handle_z, axis_sign, opening, rng, demonstrated=True):
+    """A cabinet with a side-hinged door on its -x front (vertical bar handle 3 cm in front), dense points."""
+    g.add_object(ObjectNode(obj_id, "cabinet", points=box_points(lo, hi, rng, SPACING_M)))
+    handle = np.array([lo[0] - 0.03, handle_y, handle_z])
+    art = Articulation("revolute", [lo[0], hinge_y, 0.5 * (lo[2] + hi[2])], [0, 0, axis_sign], range=opening)
+    traj = demonstration(handle, tip_rotation([1, 0, 0], [0, 0, 1]), art, opening, rng) if demonstrated else None
+    bar = handle + np.linspace(-0.075, 0.075, 30)[:, None] * [0, 0, 1]
+    g.add_element(ElementNode(f"{obj_id}/handle_0", "handle", obj_id, points=bar, articulation=art,
+                              trajectory=traj, n_demonstrations=int(demonstrated)))
+
+
+def two_cabinets(gap_m: float = 0.2, open_rad: float = 1.7, seed: int = 0) -> SceneGraph:
+    """cabinet_0 (y -0.3..0.3, hinged at -0.3) and beside it, `gap_m` further along -y, cabinet_1 hinged at its
+    +y side (next to cabinet_0), its door standing `open_rad` open: past a right angle it leans over the floor
+    in front of cabinet_0, where a robot opening cabinet_0 stands."""
+    rng = np.random.default_rng(seed)
+    g = SceneGraph(meta={"scene": "synthetic-two-cabinets", "seed": seed})
+    hinged(g, "cabinet_0", [0, -0.3, 0], [0.5, 0.3, 0.9], hinge_y=-0.3, handle_y=0.24, handle_z=0.7,
+           axis_sign=1.0, opening=1.2, rng=rng)
+    y1 = -0.3 - gap_m
+    hinged(g, "cabinet_1", [0, y1 - 0.6, 0], [0.5, y1, 0.9], hinge_y=y1, handle_y=y1 - 0.54, handle_z=0.7,
+           axis_sign=-1.0, opening=2.0, rng=rng)
+    embed_graph(g, HashingEncoder())
+    g.elements["cabinet_1/handle_0"].joint_state = open_rad
+    return g
+
+
+def world_for(g: SceneGraph, lo=(-1.4, -1.7, -0.04), hi=(0.6, 0.7, 1.3)) -> CollisionWorld:
+    """A collision world of the graph as scanned: the voxels of each object's bounding box occupied, the floor's
+    layer, the rest free."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    states = np.full(tuple(int(n) for n in np.ceil((hi - lo) / VOXEL_M)), VoxelState.FREE, np.uint8)
+    states[:, :, :2] = VoxelState.OCCUPIED
+    for o in g.objects.values():
+        a = np.floor((o.points.min(0) - lo) / VOXEL_M).astype(int)
+        b = np.ceil((o.points.max(0) - lo) / VOXEL_M).astype(int)
+        states[a[0]:b[0], a[1]:b[1], a[2]:b[2]] = VoxelState.OCCUPIED
+    return CollisionWorld.from_states(lo, VOXEL_M, states)
+
+
+def inside(box, points) -> np.ndarray:
+    local = (np.atleast_2d(points) - box.T_world_box[:3, 3]) @ box.T_world_box[:3, :3]
+    return np.all(np.abs(local) <= box.half_extents_m + 1e-9, axis=1)
+
+
+def corners(box) -> np.ndarray:
+    s = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T * box.half_extents_m
+    return box.T_world_box[:3, 3] + s @ box.T_world_box[:3, :3].T
+
+
+def turned(art: Articulation, points, angle: float) -> np.ndarray:
+    R = Rotation.from_rotvec(art.axis_direction * angle).as_matrix()
+    return art.axis_point + (np.atleast_2d(points) - art.axis_point) @ R.T
+
+
+# ------------------------------------------------------------------------------------------------- geometry
+
+def test_a_closed_memory_has_nothing_open():
+    g = kitchen(0)
+    opened = opened_obstacles(g)
+    assert opened.parts == () and opened.boxes == [] and opened.world is None
+    assert opened_part(g, "cabinet_0/handle_0") is None
+
+
+def test_a_side_hinged_door_stands_where_its_joint_state_says():
+    g = two_cabinets(open_rad=math.pi / 2)
+    el = g.elements["cabinet_1/handle_0"]
+    part = opened_part(g, el.id)
+    leaf, handle = part.boxes
+    assert (part.joint_type, part.joint_state) == ("revolute", pytest.approx(math.pi / 2))
+    np.testing.assert_allclose(leaf.T_world_box[:3, 2], [0, 0, 1])  # upright
+    c = corners(leaf)
+    # At a right angle the leaf stands out of the front along -x from the hinge (y -0.5), grasp radius + 8 cm.
+    assert c[:, 0].min() == pytest.approx(-(np.hypot(0.54, 0.03) + 0.08) - 0.01, abs=0.01)
+    assert c[:, 0].max() == pytest.approx(0.01, abs=0.005)
+    assert -0.62 < c[:, 1].min() < c[:, 1].max() < -0.42  # a slab 8 cm (+ 1 cm margins) at the hinge
+    assert c[:, 2].min() < 0.0 and c[:, 2].max() > 0.9  # the door's height, the cabinet's extent
+    moved = turned(el.articulation, el.points, math.pi / 2)
+    assert inside(handle, moved).all() and not inside(handle, el.points).any()
+    assert inside(leaf, turned(el.articulation, [[0.0, -0.5 - 0.3, 0.45]], math.pi / 2)).all()  # mid-leaf
+
+
+def test_the_cut_is_the_closed_leaf_and_stops_at_a_second_door_in_line():
+    """A fridge door under a freezer door (both hinged at y = -0.35): the main door's part, as scanned, is its
+    front below half-way between the two handles; the freezer door's front is not in it."""
+    rng = np.random.default_rng(1)
+    g = SceneGraph()
+    g.add_object(ObjectNode("fridge_0", "refrigerator", points=box_points([0, -0.35, 0], [0.65, 0.35, 1.8], rng,
+                                                                          SPACING_M)))
+    for name, z in (("door", 0.9), ("freezer", 1.5)):
+        art = Articulation("revolute", [0.0, -0.35, 0.9], [0, 0, 1.0], range=1.5)
+        bar = np.array([-0.03, 0.29, z]) + np.linspace(-0.1, 0.1, 30)[:, None] * [0, 0, 1]
+        g.add_element(ElementNode(f"fridge_0/{name}", "handle", "fridge_0", points=bar, articulation=art))
+    g.elements["fridge_0/door"].joint_state = 1.0
+    part = opened_part(g, "fridge_0/door")
+    cut = part.cut_points_world
+    assert len(cut) > 1000
+    assert cut[:, 2].max() <= 0.5 * (1.0 + 1.4) + 0.01  # half-way between the handles' ends
+    assert cut[:, 0].max() < 0.09  # the door, not the fridge's body behind it
+    assert np.isin(g.elements["fridge_0/door"].points, cut).all(axis=1).all()  # its handle goes with it
+    assert not np.isin(g.elements["fridge_0/freezer"].points, cut).all(axis=1).any()
+
+
+def test_a_drawer_stands_out_by_its_joint_state_within_its_chest():
+    """Two stacked drawers of one chest (front at x = 0, y -0.3..0.3, z 0..0.8); the lower one pulled 0.3 m out:
+    its box reaches from behind its front out to 0.3 m in front, up to half-way to the upper one's handle, no
+    wider than the chest."""
+    rng = np.random.default_rng(2)
+    g = SceneGraph()
+    g.add_object(ObjectNode("drawer_0", "drawer", points=box_points([0, -0.3, 0], [0.5, 0.3, 0.8], rng, SPACING_M)))
+    for k, z in enumerate((0.2, 0.6)):
+        handle = np.array([-0.03, 0.0, z])
+        art = Articulation("prismatic", handle, [-1, 0, 0], range=0.35)
+        traj = demonstration(handle, tip_rotation([1, 0, 0], [0, 1, 0]), art, 0.35, rng)
+        bar = handle + np.linspace(-0.1, 0.1, 30)[:, None] * [0, 1, 0]
+        g.add_element(ElementNode(f"drawer_0/handle_{k}", "handle", "drawer_0", points=bar, articulation=art,
+                                  trajectory=traj, n_demonstrations=1))
+    g.elements["drawer_0/handle_0"].joint_state = 0.3
+    part = opened_part(g, "drawer_0/handle_0")
+    panel, handle = part.boxes
+    c = corners(panel)
+    assert c[:, 0].min() == pytest.approx(-0.31, abs=0.015) and 0.03 < c[:, 0].max() < 0.07
+    assert c[:, 1].min() == pytest.approx(-0.31, abs=0.01) and c[:, 1].max() == pytest.approx(0.31, abs=0.01)
+    assert c[:, 2].max() == pytest.approx(0.41, abs=0.015)  # half-way to the upper handle, + 1 cm
+    assert inside(handle, g.elements["drawer_0/handle_0"].points + [-0.3, 0, 0]).all()
+    assert not inside(panel, g.elements["drawer_0/handle_1"].points).any()
+    assert opened_part(g, "drawer_0/handle_1") is None
+
+
+def test_a_drop_down_door_is_boxed_with_what_lies_under_it():
+    """A dishwasher's door hinged along y at its bottom front, opened 1.3 rad: the upright box along the axis
+    holds the turned leaf, its handle end out in front near the floor."""
+    rng = np.random.default_rng(3)
+    g = SceneGraph()
+    g.add_object(ObjectNode("dishwasher_0", "dishwasher", points=box_points([0, -0.3, 0.1], [0.6, 0.3, 0.85], rng,
+                                                                             SPACING_M)))
+    art = Articulation("revolute", [0.0, 0.0, 0.1], [0, -1.0, 0], range=1.45)  # about -y: the top comes out, -x
+    bar = np.array([-0.03, 0.0, 0.78]) + np.linspace(-0.2, 0.2, 30)[:, None] * [0, 1, 0]
+    g.add_element(ElementNode("dishwasher_0/handle_0", "handle", "dishwasher_0", points=bar, articulation=art))
+    g.elements["dishwasher_0/handle_0"].joint_state = 1.3
+    leaf, handle = opened_part(g, "dishwasher_0/handle_0").boxes
+    moved = turned(art, bar, 1.3)
+    assert moved[:, 0].max() < -0.6 and moved[:, 2].max() < 0.4  # out in front, low
+    assert inside(handle, moved).all() and inside(leaf, moved + [0.0, 0.0, 0.01]).any()
+    np.testing.assert_allclose(leaf.T_world_box[:3, 0], [0, -1, 0], atol=1e-9)  # along the axis, upright
+    c = corners(leaf)
+    assert c[:, 0].min() < -0.75 and c[:, 2].min() < 0.1 and c[:, 2].max() > 0.25
+
+
+# ------------------------------------------------------------------------------------------------- the world
+
+def test_the_opened_world_frees_the_closed_leaf_and_fills_the_open_one():
+    g = two_cabinets(open_rad=math.pi / 2)
+    g.collision_world = world_for(g)
+    opened = opened_obstacles(g)
+    w0, w1 = g.collision_world, opened.world
+    y1 = -0.5
+    closed_face = np.array([[0.01, y, z] for y in np.arange(y1 - 0.55, y1 - 0.05, 0.04)
+                            for z in np.arange(0.1, 0.85, 0.05)])
+    assert (w0.state(closed_face) == VoxelState.OCCUPIED).all()
+    assert (w1.state(closed_face) == VoxelState.FREE).all()
+    beside = closed_face + [0.0, 0.6 + 0.2, 0.0]  # the same front of cabinet_0, still closed
+    assert (w1.state(beside) == VoxelState.OCCUPIED).all()
+    leaf_now = np.array([[x, y1 - 0.04, z] for x in np.arange(-0.55, -0.05, 0.05) for z in np.arange(0.1, 0.85, 0.1)])
+    assert (w0.state(leaf_now) == VoxelState.FREE).all()
+    assert (w1.state(leaf_now) == VoxelState.OCCUPIED).all()
+    assert (w1.distance(leaf_now) < 0).all()
+    behind = np.array([[0.25, y1 - 0.3, 0.45]])  # the cabinet's inside: no scan saw it, it stays an obstacle
+    assert w1.state(behind)[0] == VoxelState.OCCUPIED
+
+
+def test_the_opened_world_is_made_once_per_room_state():
+    g = two_cabinets()
+    g.collision_world = world_for(g)
+    first = opened_obstacles(g).world
+    assert opened_obstacles(g).world is first
+    copy_, parts = with_opened_parts(g)
+    assert copy_.collision_world is first and g.collision_world is not first and copy_.elements is g.elements
+    assert opened_obstacles(copy_).world is first  # opened from the scanned world, not cut twice
+    g.elements["cabinet_0/handle_0"].joint_state = 0.5
+    second = opened_obstacles(g).world
+    assert second is not first and len(opened_obstacles(g).parts) == 2
+    assert opened_obstacles(g, exclude=("cabinet_0/handle_0",)).world is first
+    g.elements["cabinet_0/handle_0"].joint_state = 0.0
+    g.elements["cabinet_1/handle_0"].joint_state = 0.0
+    assert opened_obstacles(g).world is g.collision_world
+    assert opened_obstacles(copy_).world is g.collision_world
+
+
+# ------------------------------------------------------------------------------------------------- planning
+
+def _leaf_clearance(planner: Planner, plan, boxes) -> tuple[float, float]:
+    """An independent check: the smallest distance [m] of the planning model's arm link geoms to `boxes` over the
+    whole trajectory, and of the base footprint (a disc of BASE_RADIUS_M) to their footprints."""
+    pm = planner.pm
+    T_base_world = np.linalg.inv(plan.T_world_base)
+    pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(plan.T_world_base[2, 3]) - 1.0)
+    links, _, _ = pm.clearance(plan.trajectory.q[::10])
+    base = min(float(b.footprint_distance(plan.T_world_base[:2, 3][None])[0]) for b in boxes) - BASE_RADIUS_M
+    return links, base
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner()
+
+
+def test_a_door_left_open_beside_the_target(planner):
+    """Failure class 'a door left open beside the target': cabinet_1's door stands 1.7 rad open over the floor in
+    front of cabinet_0. Planned from the memory as scanned (today's code: the memory knows no joint state), the
+    arm opening cabinet_0 runs 5-6 cm into the open leaf; planned with what stands open (the collision world cut
+    and marked, the leaf as a box), it keeps clear of it."""
+    g = two_cabinets(gap_m=0.2, open_rad=1.7)
+    g.collision_world = world_for(g)
+    leaf = opened_obstacles(g).boxes
+    blind = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    links, _ = _leaf_clearance(planner, blind, leaf)
+    assert links < -0.02, f"the scenario must put the blind plan into the open door (clearance {links:.3f} m)"
+    aware_graph, opened = with_opened_parts(g, exclude=("cabinet_0/handle_0",))
+    aware = plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner,
+                      extra_boxes=opened.boxes)
+    links, base = _leaf_clearance(planner, aware, leaf)
+    assert links >= 0.0 and base >= 0.0, (links, base)
+    assert aware.clearance_m and min(aware.clearance_m.values()) >= 0.0  # against the opened world too
+
+
+def test_a_door_left_open_in_front_of_the_target_fails_planning_saying_so(planner):
+    """cabinet_1, 1 cm beside cabinet_0's free edge and hinged next to it, stands open at a right angle where the
+    arm's approach to cabinet_0 from its rest pose passes (5 cm into it, planned blind): with the joint state
+    the plan is refused, naming the open door (the planner re-plans the approach no further)."""
+    from executor.errors import CollisionError
+
+    rng = np.random.default_rng(0)
+    g = SceneGraph(meta={"scene": "synthetic-two-cabinets"})
+    hinged(g, "cabinet_0", [0, -0.3, 0], [0.5, 0.3, 0.9], hinge_y=-0.3, handle_y=0.24, handle_z=0.7, axis_sign=1.0,
+           opening=1.2, rng=rng)
+    hinged(g, "cabinet_1", [0, 0.31, 0], [0.5, 0.91, 0.9], hinge_y=0.31, handle_y=0.85, handle_z=0.7, axis_sign=1.0,
+           opening=2.0, rng=rng)
+    embed_graph(g, HashingEncoder())
+    g.elements["cabinet_1/handle_0"].joint_state = 1.57
+    leaf = opened_obstacles(g).boxes
+    blind = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    assert _leaf_clearance(planner, blind, leaf)[0] < -0.02
+    aware_graph, opened = with_opened_parts(g, exclude=("cabinet_0/handle_0",))
+    with pytest.raises(CollisionError, match="opened:cabinet_1/handle_0"):
+        plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner, extra_boxes=opened.boxes)
+
+
+@pytest.mark.xfail(strict=True, reason="plan_open does not read the memory's joint states yet (executor.opened_parts "
+                                       "is to be wired into it): remove this mark when it does")
+def test_plan_open_itself_keeps_clear_of_a_door_left_open(planner):
+    g = two_cabinets(gap_m=0.2, open_rad=1.7)
+    g.collision_world = world_for(g)
+    plan = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    assert _leaf_clearance(planner, plan, opened_obstacles(g).boxes)[0] >= 0.0
+
+
+# ------------------------------------------------------------------------------------------------- the joint state
+
+def _report(trajectory, n: int | None = None) -> ExecutionReport:
+    """An ExecutionReport of the first `n` samples of `trajectory` run exactly (measured q = reference)."""
+    n = len(trajectory) if n is None else n
+    q = trajectory.q[:n]
+    zeros = np.zeros_like(q)
+    return ExecutionReport(n == len(trajectory), None, "", 0.0, np.zeros(7), 0.0, n,
+                           trajectory.stage_names + ("settle",), {}, {}, n * trajectory.dt_s, 0.0,
+                           trajectory.t_s[:n], q, zeros, q, zeros, zeros, np.zeros(n), trajectory.gripper_width_m[:n],
+                           trajectory.stage[:n], trajectory=trajectory)
+
+
+def test_the_measured_opening_comes_from_the_arm(planner):
+    """The joint state the executor writes is the opening its own arm measured holding the part: the whole pull's
+    for a run that completed, the part reached for one stopped in the pull, none for one stopped before."""
+    g = kitchen(0)
+    el = g.elements["drawer_0/handle_0"]
+    plan = plan_open(g, "drawer", element_id=el.id, planner=planner)
+    traj = plan.trajectory
+    whole = measured_opening(_report(traj), el.articulation, planner.pin)
+    assert whole == pytest.approx(plan.expected_opening, abs=0.01)
+    spans = {name: (a, b) for name, a, b in traj.stage_spans()}
+    a, b = spans["pull"]
+    half = measured_opening(_report(traj, (a + b) // 2), el.articulation, planner.pin)
+    assert 0.1 * whole < half < 0.9 * whole
+    assert measured_opening(_report(traj, spans["pregrasp"][1] - 1), el.articulation, planner.pin) is None
+    assert record_joint_state(g, el.id, whole) == pytest.approx(min(whole, el.articulation.range))
+    assert g.elements[el.id].joint_state > 0.25
+
+
+def test_record_joint_state_clips_to_the_range_and_needs_an_articulation():
+    g = kitchen(0)
+    assert record_joint_state(g, "drawer_0/handle_0", 0.31) == 0.3  # its range
+    assert record_joint_state(g, "drawer_0/handle_0", -0.004) == 0.0
+    with pytest.raises(InputError, match="finite"):
+        record_joint_state(g, "drawer_0/handle_0", float("nan"))
+    g.add_element(ElementNode("table_0/knob_0", "knob", "table_0", points=np.zeros((3, 3))))
+    with pytest.raises(InputError, match="no articulation"):
+        record_joint_state(g, "table_0/knob_0", 0.1)
