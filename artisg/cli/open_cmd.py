@@ -29,6 +29,10 @@ def add_parser(verbs) -> None:
                    help="memory: the demonstrated path; static: the articulation guessed from appearance; "
                         "pull: straight back from the handle")
     p.add_argument("--rebuild", action="store_true", help="build the memory again even if a cached one exists")
+    p.add_argument("--save", action="store_true",
+                   help="write the memory (--graph) back with the opened element's joint state: the opening the "
+                        "robot measured with its own joints, also after a partial open (the next plan on it sees "
+                        "the part open); without it the memory is not changed")
     p.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(p)
     p.set_defaults(run=_open)
@@ -46,6 +50,9 @@ def _open(args) -> int:
 
     if not args.target.strip():
         raise InputError("the target is empty; name what to open, e.g. \"microwave\"")
+    if args.save and args.graph is None:
+        raise InputError("--save writes the opened element's joint state into the memory given with --graph; without "
+                         "--graph the memory is a cache built for one object: pass --graph MEMORY")
     from artisg.cli.query_cmd import check_target
     from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.open_eval import run_open
@@ -68,19 +75,68 @@ def _open(args) -> int:
     progress = not args.json
     if args.graph is None:
         graph = _memory_for(scene, obj, args, progress)
-    result = run_open(scene, graph, args.target, method=args.method, seed=args.seed, progress=progress)
+    plan_graph = graph if args.graph is None else _with_open_parts(graph, args)
+    result = run_open(scene, plan_graph, args.target, method=args.method, seed=args.seed, progress=progress)
     doc = result.as_dict()
-    record_open(rec, result.plan, result.report, doc, graph=graph)
+    if args.save:
+        doc["memory"] = save_joint_state(graph, result, args.graph)
+        if progress:
+            import sys
+
+            sys.stderr.write(f"memory: {doc['memory']['note']}\n")
+    record_open(rec, result.plan, result.report, doc, graph=plan_graph)
     finish_run(run, doc, summary=f"{'success' if result.success else 'failed'}: {args.method} open {args.target!r}")
     if run is not None and progress:
         import sys
 
         sys.stderr.write(f"run: {run.path} (artisg review {run.path})\n")
     if args.json:
-        print_json(result.as_dict())
+        print_json(doc)
     else:
         _print(result)
     return EXIT_OK if result.success else EXIT_TASK_FAILED
+
+
+def _with_open_parts(graph, args):
+    """The memory as the planner must see it: with what its joint states say stands open (executor.opened_parts:
+    the parts cut out of the collision world where they were scanned and marked where they stand), but the
+    target's own element (its plan starts where its demonstration did). The memory itself is not changed."""
+    from artisg.errors import ArtisgError
+    from executor.opened_parts import with_opened_parts
+    from executor.planner import resolve_element
+
+    if not any(el.joint_state > 0 for el in graph.elements.values()):
+        return graph
+    try:
+        target = (resolve_element(graph, args.target, method=args.method).element_id,)
+    except ArtisgError:  # the plan reports it
+        target = ()
+    return with_opened_parts(graph, exclude=target)[0]
+
+
+def save_joint_state(graph, result, path) -> dict:
+    """After an open (successful or not): the opened element's joint state, the opening the executor measured
+    from the arm's joints while it held the part (executor.opened_parts.measured_opening), written into
+    `graph` and the memory saved atomically at `path`. {"saved": path or None, "element_id", "joint_state",
+    "note"}: nothing is saved where nothing was executed, the hand never held the part, or the element has no
+    articulation to measure along."""
+    from artisg.memory import save_graph
+    from executor.opened_parts import measured_opening, record_joint_state
+
+    out = {"saved": None, "element_id": result.element_id, "joint_state": None}
+    el = None if result.element_id is None else graph.elements.get(result.element_id)
+    if result.report is None or el is None:
+        return out | {"note": "unchanged: nothing was executed"}
+    if el.articulation is None:
+        return out | {"note": f"unchanged: element {el.id} has no articulation to measure its opening along"}
+    measured = measured_opening(result.report, el.articulation)
+    if measured is None:
+        return out | {"note": f"unchanged: the hand never held element {el.id}"}
+    value = record_joint_state(graph, el.id, measured)
+    save_graph(graph, path)
+    unit = "rad" if el.articulation.type == "revolute" else "m"
+    return out | {"saved": str(path), "joint_state": value,
+                  "note": f"saved {path}: element {el.id} stands {value:.3f} {unit} open"}
 
 
 def _check_graph_scene(graph, args) -> None:
