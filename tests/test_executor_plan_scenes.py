@@ -131,3 +131,30 @@ def lone_cabinet(seed: int = 0, *, handle_z: float = 0.7) -> SceneGraph:
                handle_yz=(0.24, handle_z), hinge_y=-0.3, axis_sign=1.0, opening=1.2, rng=rng)
     embed_graph(g, HashingEncoder())
     return g
+
+
+def world_from_boxes(boxes, lo=(-2.0, -1.5, -0.1), hi=(1.0, 1.5, 2.0), voxel: float = 0.02):
+    """A collision world (artisg.memory.collision_world) of a room seen everywhere: FREE but for the axis-aligned
+    boxes (lo, hi) [m] given, which are OCCUPIED, and the floor (solid below z = 0, the scan's floor readings
+    in the first voxel layer)."""
+    from artisg.memory.collision_world import CollisionWorld, VoxelState
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    shape = tuple(int(n) for n in np.ceil((hi - lo) / voxel))
+    X, Y, Z = np.meshgrid(*[lo[a] + voxel * (np.arange(shape[a]) + 0.5) for a in range(3)], indexing="ij")
+    states = np.full(shape, VoxelState.FREE, np.uint8)
+    for b_lo, b_hi in boxes:
+        states[(X >= b_lo[0]) & (X <= b_hi[0]) & (Y >= b_lo[1]) & (Y <= b_hi[1]) & (Z >= b_lo[2])
+               & (Z <= b_hi[2])] = VoxelState.OCCUPIED
+    states[Z < voxel] = VoxelState.OCCUPIED
+    return CollisionWorld.from_states(lo, voxel, states)
+
+
+def lone_drawer(seed: int = 0, *, handle_z: float = 0.65) -> SceneGraph:
+    """A 0.6 m chest (x 0..0.45, y -0.3..0.3, up to handle_z + 0.15) with a demonstrated drawer pulled 0.3 m."""
+    rng = np.random.default_rng(seed)
+    g = SceneGraph(meta={"scene": "synthetic-drawer", "seed": seed})
+    add_drawer(g, "drawer_0", [0, -0.3, 0], [0.45, 0.3, handle_z + 0.15], handle_yz=(0.0, handle_z), opening=0.3,
+               rng=rng)
+    embed_graph(g, HashingEncoder())
+    return g

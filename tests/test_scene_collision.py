@@ -1,0 +1,132 @@
+"""The executor against the memory's collision world (executor.scene_collision, scene_limit, the planner's use).
+
+The failure classes of issue 19, each on a synthetic memory whose collision world holds a surface the graph has
+no object for: the boxes-only planner (PlannerConfig(scene_collision=False), today's behaviour before the world)
+runs the arm into it; with the world, the plan keeps clear. "Into it" is judged independently of the spheres and
+the voxels: MuJoCo's distance between the arm's collision meshes and the true box (the planning model's geoms).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_executor_plan_scenes import lone_drawer, world_from_boxes  # noqa: E402
+
+from executor.errors import SceneCollisionError  # noqa: E402
+from executor.ik import PlanningModel  # noqa: E402
+from executor.obstacles import ObstacleBox  # noqa: E402
+from executor.planner import Planner, PlannerConfig, plan_open  # noqa: E402
+from executor.scene_collision import ARM_LINKS, SceneCollision  # noqa: E402
+from robots.panda import Q_HOME  # noqa: E402
+
+CHEST = ([0.0, -0.3, 0.0], [0.45, 0.3, 0.8])  # lone_drawer()'s chest [m]
+# A counter run beside the chest, reaching 0.35 m into the room where the boxes-only base stands [m].
+COUNTER = ([-1.3, -1.0, 0.0], [-0.35, -0.2, 0.9])
+# A shelf 0.25 m above a low drawer's handle (0.45 m), jutting 0.35 m out over the approach [m].
+LOW_HANDLE_Z_M = 0.45
+SHELF = ([-0.35, -0.8, 0.70], [0.45, 0.8, 0.75])
+BOXES_ONLY = PlannerConfig(scene_collision=False)
+TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
+# Distance of the arm's meshes to the true box that counts as clear [m]: the planner keeps the measured surface
+# (voxel centres, 1 cm voxels here) at >= 0 with spheres that over-reach; the meshes stay clear of the true box.
+CLEAR_M = 0.0
+CLEARANCE_TOL_M = 0.012  # the narrow phase's distance vs MuJoCo's mesh distance: half a voxel + hull sampling
+
+
+def _box(lo, hi, name: str) -> ObstacleBox:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    T = np.eye(4)
+    T[:3, 3] = 0.5 * (lo + hi)
+    return ObstacleBox(name, T, 0.5 * (hi - lo))
+
+
+def true_clearance(plan, lo, hi) -> tuple[float, str]:
+    """Smallest distance [m] of the arm's collision meshes (links 1..7) to the true box over the whole trajectory."""
+    pm = PlanningModel()
+    T_base_world = np.linalg.inv(plan.T_world_base)
+    pm.set_obstacles([_box(lo, hi, "truth").in_frame(T_base_world)], floor_z_m=-float(plan.T_world_base[2, 3]))
+    d, link, _ = pm.clearance(plan.trajectory.q[::TRAJECTORY_STRIDE])
+    return d, link
+
+
+def _with_world(graph, *boxes):
+    graph.collision_world = world_from_boxes(boxes)
+    return graph
+
+
+@pytest.mark.parametrize("name,make,obstacle", [
+    ("a counter that is no object", lambda: lone_drawer(), COUNTER),
+    ("a shelf overhanging the approach", lambda: lone_drawer(handle_z=LOW_HANDLE_Z_M), SHELF),
+])
+def test_the_plan_keeps_clear_of_a_surface_no_object_holds(name, make, obstacle):
+    chest = (CHEST[0], [CHEST[1][0], CHEST[1][1], make().objects["drawer_0"].points[:, 2].max()])
+    boxes_only = plan_open(_with_world(make(), chest, obstacle), "drawer", config=BOXES_ONLY)
+    assert true_clearance(boxes_only, *obstacle)[0] < CLEAR_M, f"{name}: the boxes-only plan was clear already"
+    plan = plan_open(_with_world(make(), chest, obstacle), "drawer")
+    d, link = true_clearance(plan, *obstacle)
+    assert d >= CLEAR_M, f"{name}: {link} {d * 1e3:.1f} mm"
+    moves = {"approach", "pregrasp", "grasp", "pull", "release", "retreat"}
+    assert moves <= set(plan.clearance_m) and min(plan.clearance_m.values()) >= 0.0
+
+
+def test_without_a_world_the_planner_plans_as_before():
+    a, b = plan_open(lone_drawer(), "drawer"), plan_open(lone_drawer(), "drawer", config=BOXES_ONLY)
+    assert a.clearance_m == {} and np.array_equal(a.trajectory.q, b.trajectory.q)
+
+
+def test_a_failed_plan_names_the_move_the_body_and_the_place():
+    # The shelf lower still: the arm's start pose at every base stands in it.
+    shelf = ([-0.5, -0.8, 0.60], [0.45, 0.8, 0.65])
+    with pytest.raises(SceneCollisionError) as info:
+        plan_open(_with_world(lone_drawer(handle_z=0.3), ([0, -0.3, 0], [0.45, 0.3, 0.45]), shelf), "drawer")
+    e = info.value
+    assert e.stage == "start" and e.distance_m < 0 and e.pair[1] == "scene"
+    assert e.pair[0].startswith("panda_link") and "above the floor" in str(e) and "no object node" in str(e)
+
+
+def test_the_narrow_phase_measures_the_meshes():
+    """Against a wall the spheres over-reach; the clearance the planner reports is the meshes' (MuJoCo) to within
+    half a voxel and the hull points' spacing."""
+    planner = Planner()
+    pm = planner.pm
+    wall = ([0.55, -1.0, 0.0], [0.8, 1.0, 1.5])  # in the base frame = world here: 0.55 m in front of the base
+    g = _with_world(lone_drawer(), wall)
+    scene = planner.scene(g)
+    scene.set_base(np.eye(4))
+    pm.set_obstacles([_box(*wall, "wall")], floor_z_m=-10.0)  # the floor far away: the wall alone
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = Q_HOME + rng.normal(0.0, 0.3, 7)
+        truth, _, _ = pm.clearance(q[None])
+        hit = scene.clearance(q[None], ARM_LINKS)
+        if truth < 0.1:
+            assert abs(hit.clearance_m - truth) <= CLEARANCE_TOL_M, (hit, truth)
+        else:
+            assert hit.clearance_m >= 0.05
+
+
+def test_a_fast_move_is_sampled_finely_enough():
+    """Every sample of a checked move is at most SAMPLE_TRAVEL_M of sphere travel from the next."""
+    from executor.scene_collision import MAX_LEVER_M, SAMPLE_TRAVEL_M
+
+    planner = Planner()
+    scene = planner.scene(_with_world(lone_drawer(), CHEST))
+    q = Q_HOME + np.linspace(0.0, 1.0, 2000)[:, None] * np.array([1.0, 0.5, 0.0, 0.5, 0.0, 0.5, 0.0])
+    step = scene.sample_step(q)
+    assert step >= 1
+    assert np.max(np.sum(np.abs(q[step] - q[0]))) * MAX_LEVER_M <= SAMPLE_TRAVEL_M
+
+
+def test_scene_collision_reads_the_memory_only():
+    import executor.scene_collision as sc
+    import executor.scene_limit as sl
+
+    assert isinstance(Planner().scene(_with_world(lone_drawer(), CHEST)), SceneCollision)
+    for module in (sc, sl):
+        src = Path(module.__file__).read_text()
+        assert "artisg.sim" not in src and "artisg.eval" not in src
