@@ -14,6 +14,7 @@ CASE_SETS_MAX = 2**32 // 1000 - 1
 SCENES_MAX = 1000  # one case set's block of scene seeds
 SCAN_FRAMES = 80  # as the rollouts' memories (artisg.eval.scene_sequence.SCAN_FRAMES)
 ELEMENTS_MAX = 1000  # far more than a scene has
+COMPARE_MODES = ("blind", "alone")  # artisg.eval.scene_sequence.MODES beside "aware"
 
 
 def add_parser(sub) -> None:
@@ -38,9 +39,12 @@ def add_parser(sub) -> None:
                    help="demonstration camera rate [Hz] (default the demonstrator's 30; 15 renders in half the time)")
     s.add_argument("--max-elements", type=arguments.int_in(1, ELEMENTS_MAX), default=None,
                    help="open only the first N elements of each scene's order (default all)")
-    s.add_argument("--compare-blind", action="store_true",
-                   help="also run each scene's order on the same memory never told what stands open (the executor "
-                        "before joint states), and report both")
+    s.add_argument("--compare", nargs="+", choices=COMPARE_MODES, default=[],
+                   help="also run each scene's order on the same memory blind (the same rooms, the memory never told "
+                        "what stands open: the executor before joint states) and/or alone (each element from the "
+                        "closed room), and report them beside it")
+    s.add_argument("--keep-memories", metavar="DIR", default=None,
+                   help="save each scene's memory (as built) in this existing folder as <family>-s<seed>.npz")
     s.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(s)
     s.set_defaults(run=_scene)
@@ -53,13 +57,17 @@ def _scene(args) -> int:
     if bad or not args.scenes:
         raise InputError(f"--scenes: unknown scene family {', '.join(map(repr, bad)) or '(none given)'}; choose "
                          f"from {', '.join(FAMILIES)}")
+    import os
+
+    if args.keep_memories is not None and not os.path.isdir(args.keep_memories):
+        raise InputError(f"--keep-memories {args.keep_memories} is not an existing folder")
     from artisg.cli.run_record import finish_run, open_run
     from artisg.eval.scene_sequence import run_scene_sequences, sequence_table
 
     run, _ = open_run(args, "eval-scene")
     report = run_scene_sequences(args.n_scenes, families=args.scenes, seed=args.seed, workers=args.workers,
                                  scan_frames=args.frames, demo_fps=args.demo_fps, max_elements=args.max_elements,
-                                 compare_blind=args.compare_blind, progress=not args.json)
+                                 compare=args.compare, keep_memories=args.keep_memories, progress=not args.json)
     o = report["overall"]
     finish_run(run, report, summary=f"{args.n_scenes} scene(s), {o['successes']}/{o['n']} openings in sequence")
     if args.json:

@@ -40,6 +40,10 @@ FAMILIES = ("kitchen", "pantry", "tabletop")
 SCAN_FRAMES = 80  # as the rollouts' memories
 ORDER_RNG_TAG = 0x5E0  # the order's random stream: (tag, scene seed)
 METHOD = "memory"
+# How a scene's order is run: "aware" (the memory told what stands open, each run in the room the earlier ones
+# left), and for comparison "blind" (the same room, the memory never told: the executor before joint states) and
+# "alone" (each element from the closed room, as a rollout case: what the element costs by itself).
+MODES = ("aware", "blind", "alone")
 
 
 @dataclass(frozen=True)
@@ -116,13 +120,14 @@ def build_scene_memory(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, de
 
 
 def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps: float | None = None,
-                 max_elements: int | None = None, memory=None, blind: bool = False, log: bool = False) -> dict:
+                 max_elements: int | None = None, memory=None, mode: str = "aware", log: bool = False) -> dict:
     """Build the scene's memory (every opener demonstrated), then open the first `max_elements` (None: all) of
     the case's order in turn in one simulated room (module doc). {"case", "steps": [...], "memory_error"?}.
     `memory`: the scene's memory already built so (build_scene_memory; a SceneGraph, changed in place: its joint
     states); None: built here with `scan_frames` scan frames and demonstrations at `demo_fps`.
-    `blind`: the executor as before joint states: the memory is never told what stands open (each step's measured
-    joint_state is reported, not written) and plans see the room as scanned; the simulated room is the same.
+    `mode` (MODES): "aware" as above; "blind": the executor as before joint states, the memory never told what stands
+    open (each step's measured joint_state is reported, not written), plans see the room as scanned, the simulated
+    room is the same; "alone": as blind, but every step starts from the closed room.
 
     Each step: position (1-based), element (true id), kind, node (the memory's element), success, reason,
     opening_fraction (the simulator's, the score), joint_state (what the executor measured and the memory now
@@ -134,6 +139,9 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     from executor.opened_parts import measured_opening, record_joint_state, with_opened_parts
     from robots.panda import load_pinocchio
 
+    if mode not in MODES:
+        raise InputError(f"unknown sequence mode {mode!r}; choose from {', '.join(MODES)}")
+    blind = mode != "aware"
     t0 = time.perf_counter()
     scene = build_scene(case.family, seed=case.seed)
     truth = {e.id: e for e in scene.truth.elements}
@@ -160,6 +168,8 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     pin = load_pinocchio()
     node_of: dict[str, str] = {}
     for k, eid in enumerate(order):
+        if mode == "alone":  # every element from the closed room
+            sim_joints = {}
         el_truth = truth[eid]
         obj = objects[el_truth.object_id]
         joint = joints[el_truth.joint]
@@ -198,7 +208,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         node_of[eid] = node.id
         step["timings_s"]["step"] = round(time.perf_counter() - t1, 2)
         out["steps"].append(step)
-        belief = "blind" if blind else f"{len(opened.parts)} open in the memory"
+        belief = mode if blind else f"{len(opened.parts)} open in the memory"
         why = "" if step["success"] else ": " + str(step["reason"])[:300]
         _say(f"{where}: {k + 1}/{len(order)} {eid}: {'success' if step['success'] else 'FAILED'} "
              f"({100 * (step['opening_fraction'] or 0):.0f} %, measured {step['joint_state']}, {belief}){why}", log)
@@ -221,7 +231,8 @@ def _rate(steps: list[dict]) -> dict:
 
 
 def command_line(families: Sequence[str], n_scenes: int, seed: int, workers: int, scan_frames: int,
-                 demo_fps: float | None, max_elements: int | None, compare_blind: bool = False) -> str:
+                 demo_fps: float | None, max_elements: int | None, compare: Sequence[str] = (),
+                 keep_memories: str | None = None) -> str:
     """The ``artisg eval scene`` command that reruns these settings."""
     parts = ["artisg eval scene --scenes", *families, f"--n-scenes {n_scenes} --seed {seed} --workers {workers}"]
     if scan_frames != SCAN_FRAMES:
@@ -230,26 +241,41 @@ def command_line(families: Sequence[str], n_scenes: int, seed: int, workers: int
         parts.append(f"--demo-fps {demo_fps:g}")
     if max_elements is not None:
         parts.append(f"--max-elements {max_elements}")
-    if compare_blind:
-        parts.append("--compare-blind")
+    if compare:
+        parts += ["--compare", *compare]
+    if keep_memories is not None:
+        parts.append(f"--keep-memories {keep_memories}")
     return " ".join(parts)
 
 
 def run_scene_sequences(n_scenes: int, *, families: Sequence[str] = DEFAULT_FAMILIES, seed: int = 0,
                         workers: int = 1, scan_frames: int = SCAN_FRAMES, demo_fps: float | None = None,
-                        max_elements: int | None = None, compare_blind: bool = False, progress: bool = True) -> dict:
+                        max_elements: int | None = None, compare: Sequence[str] = (), keep_memories=None,
+                        progress: bool = True) -> dict:
     """Run the sequences of `n_scenes` scenes of case set `seed` (module doc). {"settings", "overall",
     "by_position": {"1": rate, ...}, "by_kind": {kind: rate}, "by_open_before": {"0", "1", "2", "3+": rate},
     "scenes": [run_sequence's], "command"}; a rate is {"n", "successes", "success_rate", "ci95"}.
-    `compare_blind`: each scene's order also run blind on the same memory (run_sequence); its figures under
-    "blind" (overall, by_position, by_kind, by_open_before), its steps as each scene's "blind"."""
+    `compare`: modes ("blind", "alone": run_sequence) each scene's order also runs in, on the same memory; each
+    one's figures under its name (overall, by_position, by_kind, by_open_before), its steps as each scene's
+    entry of that name. `keep_memories`: an existing folder to save each scene's memory in (as built, closed),
+    ``<family>-s<seed>.npz``, to rerun a step from."""
+    compare = tuple(compare)
+    bad = [m for m in compare if m not in MODES[1:]]
+    if bad:
+        raise InputError(f"--compare: unknown {', '.join(map(repr, bad))}; choose from {', '.join(MODES[1:])}")
+    if keep_memories is not None:
+        from pathlib import Path
+
+        if not Path(keep_memories).is_dir():
+            raise InputError(f"--keep-memories {keep_memories} is not an existing folder")
+        keep_memories = str(keep_memories)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     if max_elements is not None and (isinstance(max_elements, bool) or not isinstance(max_elements, int)
                                      or max_elements < 1):
         raise InputError(f"max_elements must be an integer >= 1 or None, got {max_elements!r}")
     cases = sequence_cases(n_scenes, families, seed)
-    args = [(c, scan_frames, demo_fps, max_elements, progress, compare_blind) for c in cases]
+    args = [(c, scan_frames, demo_fps, max_elements, progress, compare, keep_memories) for c in cases]
     if workers == 1:
         rows = list(progress_bar((_run_args(a) for a in args), total=len(args), label="scenes", enabled=progress))
     else:
@@ -259,15 +285,15 @@ def run_scene_sequences(n_scenes: int, *, families: Sequence[str] = DEFAULT_FAMI
         "settings": {"families": list(families), "n_scenes": n_scenes, "seed": seed,
                      "scene_seed_block": list(scene_seed_block(seed)), "workers": workers, "scan_frames": scan_frames,
                      "demo_fps": demo_fps, "max_elements": max_elements, "method": METHOD,
-                     "compare_blind": compare_blind,
+                     "compare": list(compare), "keep_memories": keep_memories,
                      "success": "the joint reaches 80 % of the demonstrated opening, every earlier one left open"},
         **_figures([s for r in rows for s in r["steps"]]),
         "scenes": rows,
-        "command": command_line(families, n_scenes, seed, workers, scan_frames, demo_fps, max_elements,
-                                compare_blind),
+        "command": command_line(families, n_scenes, seed, workers, scan_frames, demo_fps, max_elements, compare,
+                                keep_memories),
     }
-    if compare_blind:
-        report["blind"] = _figures([s for r in rows for s in r.get("blind", ())])
+    for mode in compare:
+        report[mode] = _figures([s for r in rows for s in r.get(mode, ())])
     return report
 
 
@@ -285,21 +311,28 @@ def _figures(steps: list[dict]) -> dict:
 
 
 def _run_args(a) -> dict:
-    """One scene: its sequence, and with `compare_blind` the same order again on the same memory, blind."""
-    case, scan_frames, demo_fps, max_elements, log, compare_blind = a
+    """One scene: its sequence, and the same order in each of the `compare` modes on the same memory."""
+    case, scan_frames, demo_fps, max_elements, log, compare, keep_memories = a
     kw = dict(scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements, log=log)
     memory = None
-    if compare_blind:
+    if compare or keep_memories is not None:
         t0 = time.perf_counter()
         try:
             memory = build_scene_memory(case, scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements)
         except ArtisgError:  # run_sequence builds it again and reports the failure per step
             memory = None
         built_s = time.perf_counter() - t0
+        if memory is not None and keep_memories is not None:
+            from pathlib import Path
+
+            from artisg.memory import save_graph
+
+            save_graph(memory, Path(keep_memories) / f"{case.family}-s{case.seed}.npz")
     out = run_sequence(case, memory=None if memory is None else copy.deepcopy(memory), **kw)
     if memory is not None:
         out.setdefault("timings_s", {})["memory"] = round(built_s, 1)
-        out["blind"] = run_sequence(case, memory=memory, blind=True, **kw)["steps"]
+        for mode in compare:
+            out[mode] = run_sequence(case, memory=copy.deepcopy(memory), mode=mode, **kw)["steps"]
     return out
 
 
@@ -319,12 +352,14 @@ def sequence_table(report: dict) -> str:
     lines.append(f"{'open before':16s}")
     lines += [f"{k:16s} {cell(e)}" for k, e in report["by_open_before"].items()]
     lines.append(f"{'all':16s} {cell(report['overall'])}")
-    if "blind" in report:
-        lines.append(f"{'all, blind':16s} {cell(report['blind']['overall'])}   (the same orders, the memory never "
-                     "told what stands open)")
+    notes = {"blind": "the same orders and rooms, the memory never told what stands open",
+             "alone": "each element from the closed room"}
+    for mode, note in notes.items():
+        if mode in report:
+            lines.append(f"{'all, ' + mode:16s} {cell(report[mode]['overall'])}   ({note})")
     lines.append(f"rerun: {report['command']}")
     return "\n".join(lines)
 
 
-__all__ = ["DEFAULT_FAMILIES", "SequenceCase", "build_scene_memory", "command_line", "openers", "run_scene_sequences", "run_sequence",
+__all__ = ["DEFAULT_FAMILIES", "MODES", "SequenceCase", "build_scene_memory", "command_line", "openers", "run_scene_sequences", "run_sequence",
            "sequence_cases", "sequence_table"]
