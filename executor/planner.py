@@ -35,6 +35,7 @@ from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKO
                                choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pose_matrix,
                                pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
+from executor.moving_part import MovingPart, moving_part
 from executor.scene_collision import ARM_LINKS, HAND_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
@@ -463,6 +464,77 @@ def _approach(pm, pin_model: PandaPinocchio, ik: DiffIK, q_start: np.ndarray, q_
     return seg, clearance2
 
 
+def _moving_part(graph: SceneGraph, el: ElementNode, art, tip: TipPath, segments) -> tuple[MovingPart | None, np.ndarray | None]:
+    """The target's moving part (executor.moving_part) and its opening at each IK pose of the path (pre-grasp 0,
+    the pull's along the articulation, the retreat's the last); (None, None) without an articulation."""
+    if art is None:
+        return None, None
+    pull = tip.pull
+    axis_point, axis_dir = np.asarray(art.axis_point, float), np.asarray(art.axis_direction, float)
+    extent = door_extent(graph, el, axis_point, axis_dir, pull[:1, :3, 3]) if art.type == "revolute" else (0.0, 0.0)
+    part = moving_part(art, pull[0], extent, name=f"{graph.objects[el.parent_id].label} ({el.parent_id})'s moving part")
+    opened = opening_along(pull, art)
+    n = segments[-1][1].stop
+    openings = np.zeros(n)
+    sl_pull, sl_ret = segments[1][1], segments[2][1]
+    openings[sl_pull] = opened[: sl_pull.stop - sl_pull.start]
+    openings[sl_ret] = opened[-1]
+    return part, openings
+
+
+def _check_part(scene: SceneCollision, part: MovingPart, q_path: np.ndarray, openings: np.ndarray, segments,
+                graph: SceneGraph) -> None:
+    """SceneCollisionError where a link of the IK path (pull and retreat) comes into the moving part at its
+    opening there."""
+    for stage, sl in segments[1:]:
+        hit = scene.part_clearance(q_path[sl], openings[sl], part)
+        if hit.clearance_m < SCENE_CLEARANCE_M:
+            raise SceneCollisionError(stage, hit.clearance_m, hit.body, _part_hit(hit, part, openings[sl][hit.index]),
+                                      point_world=hit.point_world)
+
+
+def _part_hit(hit, part: MovingPart, opening: float) -> str:
+    unit = "rad" if part.articulation.type == "revolute" else "m"
+    depth = f"{-hit.clearance_m * 1e3:.1f} mm into" if hit.clearance_m < 0 else f"{hit.clearance_m * 1e3:.1f} mm from"
+    x, y, z = (float(v) for v in hit.point_world)
+    return f"{hit.body} {depth} {part.closed.object_id} opened {opening:.2f} {unit}, at ({x:.2f}, {y:.2f}, {z:.2f}) m"
+
+
+def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_model: PandaPinocchio,
+                           T_world_base: np.ndarray, graph: SceneGraph, clearance_m: dict) -> dict[str, float]:
+    """The grasp, pull, release and retreat as timed, against the moving part: the pull's opening from the TCP's
+    turn (or travel) about the articulation since the grasp, the others' its ends. Returns each move's clearance,
+    the smaller of the scene's (clearance_m) and the part's; SceneCollisionError below SCENE_CLEARANCE_M."""
+    art = part.articulation
+    a = np.asarray(art.axis_direction, float)
+    a = a / np.linalg.norm(a)
+    c = np.asarray(art.axis_point, float)
+    out, last = {}, 0.0
+    for name, seg, _ in parts:
+        if name not in ("grasp", "pull", "release", "retreat"):
+            continue
+        q = seg.q[:: scene.sample_step(seg.q)]
+        q = np.r_[q, seg.q[-1:]]
+        if name == "pull":
+            p = np.stack([(T_world_base @ pin_model.tcp_pose(qk))[:3, 3] for qk in q])
+            if art.type == "revolute":
+                rel = p - c
+                rad = rel - np.outer(rel @ a, a)
+                e1 = rad[0] / max(float(np.linalg.norm(rad[0])), 1e-9)
+                openings = np.unwrap(np.arctan2(rad @ np.cross(a, e1), rad @ e1))
+            else:
+                openings = (p - p[0]) @ a
+            last = float(openings[-1])
+        else:
+            openings = np.full(len(q), 0.0 if name == "grasp" else last)
+        hit = scene.part_clearance(q, openings, part)
+        if hit.clearance_m < SCENE_CLEARANCE_M:
+            raise SceneCollisionError(name, hit.clearance_m, hit.body, _part_hit(hit, part, openings[hit.index]),
+                                      point_world=hit.point_world)
+        out[name] = round(min(clearance_m.get(name, np.inf), hit.clearance_m), 4)
+    return out
+
+
 def _scene_clear(scene: SceneCollision | None, seg: TimedSegment, stage: str) -> bool:
     return scene is None or scene.path_clearance(seg.q, bodies_for(stage)).clearance_m >= SCENE_CLEARANCE_M
 
@@ -679,6 +751,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         segments = [("pregrasp", slice(0, na)), ("pull", slice(na - 1, na - 1 + npull)),
                     ("retreat", slice(na + npull - 2, na + npull - 2 + nr))]
         sweep = door_sweep(graph, el, art, tip.tcp("pull")[:, :3, 3])
+        part, part_openings = _moving_part(graph, el, art, tip, segments) if scene is not None else (None, None)
         lap("retarget")
         track = None
         # The fallback grid is searched when the default one has no base in reach, or none the fine IK (with
@@ -720,6 +793,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                         stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
                     _check_arm_clearance(pm, track.q, segments, tip, scene, graph)
+                    if part is not None:
+                        _check_part(scene, part, track.q, part_openings, segments, graph)
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()
@@ -766,6 +841,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         except CollisionError:  # the opened door stands in the way: the arm stays where the retreat left it
             pass
     clearance_m = {} if scene is None else scene_clearances(scene, parts, graph)
+    if part is not None:  # the timed moves against the part as it opens
+        clearance_m.update(_timed_part_clearances(scene, part, parts, pin_model, T_world_base, graph, clearance_m))
     traj = assemble(parts, T_world_base)
     lap("timing")
     timings["ik"] -= pull_timing_s  # the pull's and the approach's timing ran inside the base loop: count it as timing

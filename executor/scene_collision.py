@@ -195,34 +195,51 @@ class SceneCollision:
         NARROW_PHASE_M of the scene: the body's hull points instead (their smallest distance to the measured
         surface), which the spheres over-reach by centimetres. Points in the floor band are the floor slab's.
         """
+        return self._closest(q_arm, bodies, finger_width_m, lambda pts, k: surface_distance(self.world, pts),
+                             floor_band=True, gradient=True)
+
+    def part_clearance(self, q_arm: np.ndarray, openings: np.ndarray, part, bodies: tuple[str, ...] = ARM_LINKS
+                       ) -> SceneHit:
+        """The closest approach of the named bodies over configurations (K, 7) to a moving part
+        (executor.moving_part.MovingPart) standing at the openings (K,) [rad or m] (the same two phases)."""
+        openings = np.asarray(openings, dtype=float)
+        return self._closest(q_arm, bodies, None, lambda pts, k: part.distance(pts, openings[k]), floor_band=False,
+                             gradient=False)
+
+    def _closest(self, q_arm, bodies, finger_width_m, distance, *, floor_band: bool, gradient: bool) -> SceneHit:
         idx = self.index(bodies)
         centres, used, which, pos, rot = self._centres(q_arm, bodies, finger_width_m)  # (K, S, 3)
         K, S = centres.shape[:2]
         r = self.spheres.radii_m[idx]
-        d = surface_distance(self.world, centres.reshape(-1, 3)).reshape(K, S) - r
-        d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
-        per_body = np.full((K, len(used)), np.inf)  # (K, B): the spheres' smallest distance per body
-        for b in range(len(used)):
-            per_body[:, b] = d[:, which == b].min(axis=1)
+        k_of = np.repeat(np.arange(K), S)
+        d = distance(centres.reshape(-1, 3), k_of).reshape(K, S) - r
+        if floor_band:
+            d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
+        per_body = np.stack([d[:, which == b].min(axis=1) for b in range(len(used))], axis=1)  # (K, B)
         best = (np.inf, "", np.zeros(3), 0)
-        for k, b in zip(*np.nonzero(per_body < NARROW_PHASE_M)):
-            name = self.spheres.body_names[idx[which == b][0]]
-            pts = self.hull_points_world(name, pos[k, b], rot[k, b])
-            pts = pts[pts[:, 2] >= FLOOR_BAND_M]
-            if not len(pts):
-                per_body[k, b] = np.inf
-                continue
-            dist = surface_distance(self.world, pts)
-            j = int(np.argmin(dist))
-            per_body[k, b] = dist[j]
-            if dist[j] < best[0]:
-                best = (float(dist[j]), name, pts[j], int(k))
+        near = list(zip(*np.nonzero(per_body < NARROW_PHASE_M)))
+        if near:  # the narrow phase: every near (configuration, body)'s hull points in one query
+            names = [self.spheres.body_names[idx[which == b][0]] for _, b in near]
+            pts = [self.hull_points_world(n, pos[k, b], rot[k, b]) for (k, b), n in zip(near, names)]
+            ks = np.concatenate([np.full(len(p), k) for (k, _), p in zip(near, pts)])
+            flat = np.concatenate(pts)
+            dist = distance(flat, ks)
+            if floor_band:
+                dist[flat[:, 2] < FLOOR_BAND_M] = np.inf
+            start = 0
+            for (k, b), n, p in zip(near, names, pts):
+                seg = dist[start:start + len(p)]
+                j = int(np.argmin(seg))
+                per_body[k, b] = seg[j]
+                if seg[j] < best[0]:
+                    best = (float(seg[j]), n, p[j], int(k))
+                start += len(p)
         k, b = np.unravel_index(int(np.argmin(per_body)), per_body.shape)
         if best[0] <= per_body[k, b]:
             return SceneHit(*best)
         s = int(np.flatnonzero(which == b)[np.argmin(d[k, which == b])])
         c = centres[k, s]
-        toward = -self.world.gradient(c[None])[0]
+        toward = -self.world.gradient(c[None])[0] if gradient else np.zeros(3)
         n = float(np.linalg.norm(toward))
         point = c + (toward / n if n > 1e-9 else np.zeros(3)) * r[s]
         return SceneHit(float(d[k, s]), self.spheres.body_names[idx[s]], point, int(k))
