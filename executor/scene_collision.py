@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from artisg.memory import SceneGraph
-from artisg.memory.collision_world import CollisionWorld
+from artisg.memory.collision_world import CollisionWorld, VoxelState
 from executor.arm_spheres import ArmSpheres, panda_spheres
 
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
@@ -92,6 +92,10 @@ class SceneHit:
         depth = (f"{-self.clearance_m * 1e3:.1f} mm into" if self.clearance_m < 0
                  else f"{self.clearance_m * 1e3:.1f} mm from")
         where = f"at ({x:.2f}, {y:.2f}, {z:.2f}) m, {z:.2f} m above the floor"
+        world = None if graph is None else getattr(graph, "collision_world", None)
+        if world is not None and self.clearance_m < 0 and world.state(self.point_world[None])[0] == VoxelState.UNKNOWN:
+            return (f"{self.body} {depth} space the scan never saw (unknown, held as occupied) {where}; scan it to "
+                    "plan there")
         return f"{self.body} {depth} the scanned scene {where}, {nearest_object(graph, self.point_world)}"
 
 
