@@ -79,7 +79,8 @@ class MovingPart:
 
     def distance(self, points_world: np.ndarray, openings: np.ndarray) -> np.ndarray:
         """Signed distance [m] (N,) of points (N, 3) in the world to the box, each at its opening (N,) [rad or m]."""
-        T = self.poses_at(openings)
+        values, which = np.unique(np.asarray(openings, dtype=float).reshape(-1), return_inverse=True)
+        T = self.poses_at(values)[which]  # one pose per distinct opening (a configuration's points share one)
         local = np.einsum("nji,nj->ni", T[:, :3, :3], np.asarray(points_world, dtype=float) - T[:, :3, 3])
         q = np.abs(local) - self.closed.half_extents_m
         return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)

@@ -513,8 +513,7 @@ def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_m
     for name, seg, _ in parts:
         if name not in ("grasp", "pull", "release", "retreat"):
             continue
-        q = seg.q[:: scene.sample_step(seg.q)]
-        q = np.r_[q, seg.q[-1:]]
+        q = seg.q[scene.path_samples(seg.q)]
         if name == "pull":
             p = np.stack([(T_world_base @ pin_model.tcp_pose(qk))[:3, 3] for qk in q])
             if art.type == "revolute":

@@ -53,6 +53,9 @@ SAMPLE_TRAVEL_M = 0.005
 # Lever arm bounding how fast a sphere moves per rad of joint motion [m/rad]: the Panda's outstretched reach
 # from joint 1 to the fingertips is about 1.2 m.
 MAX_LEVER_M = 1.2
+# A path is first sampled every this many configurations (8 ms of a 1 kHz trajectory; an IK path's poses are
+# 1 cm of TCP travel apart), then more densely where its spheres moved further than SAMPLE_TRAVEL_M.
+COARSE_STRIDE = 8
 # The base body (link0's foot and the link0/link1 column, the lift column below a raised base) is a vertical
 # stack of discs of this radius about panda_link0's z axis [m] (executor.placement.BASE_RADIUS_M) ...
 BASE_BODY_RADIUS_M = 0.15
@@ -249,20 +252,34 @@ class SceneCollision:
         return SceneHit(float(d[k, s]), self.spheres.body_names[idx[s]], point, int(k))
 
     def sample_step(self, q: np.ndarray) -> int:
-        """Stride over a joint path (N, 7) [rad] such that no sphere moves more than SAMPLE_TRAVEL_M between
-        two samples (joint steps summed, times MAX_LEVER_M)."""
+        """A stride over a joint path (N, 7) [rad] that no sphere can move SAMPLE_TRAVEL_M within (joint steps
+        summed, times MAX_LEVER_M): a bound, for paths whose samples are needed at a fixed stride."""
         if len(q) < 2:
             return 1
         per_step = float(np.max(np.sum(np.abs(np.diff(q, axis=0)), axis=1))) * MAX_LEVER_M
         return max(1, int(SAMPLE_TRAVEL_M / max(per_step, 1e-12)))
 
+    def path_samples(self, q: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS) -> np.ndarray:
+        """Indices into a joint path (N, 7) such that no sphere of the bodies moves more than SAMPLE_TRAVEL_M
+        between consecutive ones (both ends included): every COARSE_STRIDE-th configuration, and between two whose
+        spheres moved further, evenly spaced ones in proportion (the path's own samples: at 1 kHz a sphere moves
+        ~1 mm between them)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        pick = np.union1d(np.arange(0, len(q), COARSE_STRIDE), [len(q) - 1])
+        if len(pick) < 2:
+            return pick
+        c = self.centres_world(q[pick], bodies)  # (K, S, 3)
+        moved = np.linalg.norm(np.diff(c, axis=0), axis=2).max(axis=1)  # (K - 1,) [m]
+        extra = [np.linspace(a, b, int(np.ceil(m / SAMPLE_TRAVEL_M)) + 1).round().astype(int)[1:-1]
+                 for a, b, m in zip(pick[:-1], pick[1:], moved) if m > SAMPLE_TRAVEL_M]
+        return np.union1d(pick, np.concatenate(extra)) if extra else pick
+
     def path_clearance(self, q: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
                        finger_width_m: float | None = None) -> SceneHit:
-        """The closest approach along a joint path (N, 7), sampled at ``sample_step`` (both ends included);
-        ``SceneHit.index`` is the sample's index in ``q``."""
+        """The closest approach along a joint path (N, 7), sampled at ``path_samples``; ``SceneHit.index`` is the
+        sample's index in ``q``."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        step = self.sample_step(q)
-        pick = np.union1d(np.arange(0, len(q), step), [len(q) - 1])
+        pick = self.path_samples(q, bodies)
         hit = self.clearance(q[pick], bodies, finger_width_m)
         return SceneHit(hit.clearance_m, hit.body, hit.point_world, int(pick[hit.index]))
 

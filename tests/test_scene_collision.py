@@ -111,15 +111,19 @@ def test_the_narrow_phase_measures_the_meshes():
 
 
 def test_a_fast_move_is_sampled_finely_enough():
-    """Every sample of a checked move is at most SAMPLE_TRAVEL_M of sphere travel from the next."""
-    from executor.scene_collision import MAX_LEVER_M, SAMPLE_TRAVEL_M
+    """Between consecutive samples of a checked move no sphere moves more than SAMPLE_TRAVEL_M (plus the motion of
+    one 1 kHz step, by which the refinement's evenly spaced samples may round)."""
+    from executor.scene_collision import SAMPLE_TRAVEL_M
 
-    planner = Planner()
-    scene = planner.scene(_with_world(lone_drawer(), CHEST))
-    q = Q_HOME + np.linspace(0.0, 1.0, 2000)[:, None] * np.array([1.0, 0.5, 0.0, 0.5, 0.0, 0.5, 0.0])
-    step = scene.sample_step(q)
-    assert step >= 1
-    assert np.max(np.sum(np.abs(q[step] - q[0]))) * MAX_LEVER_M <= SAMPLE_TRAVEL_M
+    scene = Planner().scene(_with_world(lone_drawer(), CHEST))
+    # A fast joint-space move at 1 kHz: 2 s, joints 1, 2, 4 and 6 turning by up to 1.5 rad.
+    t = np.linspace(0.0, 1.0, 2001)[:, None]
+    q = Q_HOME + (3 * t**2 - 2 * t**3) * np.array([1.5, 0.5, 0.0, 0.8, 0.0, 0.9, 0.0])
+    pick = scene.path_samples(q)
+    assert pick[0] == 0 and pick[-1] == len(q) - 1 and len(pick) < len(q) / 2
+    c = scene.centres_world(q[pick])
+    one_step = np.linalg.norm(np.diff(scene.centres_world(q), axis=0), axis=2).max()
+    assert np.linalg.norm(np.diff(c, axis=0), axis=2).max() <= SAMPLE_TRAVEL_M + one_step
 
 
 def test_scene_collision_reads_the_memory_only():
