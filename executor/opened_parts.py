@@ -270,9 +270,9 @@ def _prismatic_part(graph: SceneGraph, el: ElementNode, art: Articulation, d: fl
     cut = np.concatenate([P[_in_box(P, g, axes, lo, cut_hi)], _same_part(graph, el, inside)])
     shift = d * (_unit(art.axis_direction) @ axes)  # the motion in the front frame
     now_lo, now_hi = lo + np.minimum(shift, 0.0), hi + np.maximum(shift, 0.0)
-    margin = np.full(3, DEFAULT_BOX_MARGIN_M)
-    now_lo[1:] = np.maximum(now_lo[1:], outer_lo[1:] - margin[1:])
-    now_hi[1:] = np.minimum(now_hi[1:], outer_hi[1:] + margin[1:])
+    margin = np.full(3, DEFAULT_BOX_MARGIN_M)  # grown once, after the clip: a margin past the carcass, not two
+    now_lo[1:] = np.maximum(now_lo[1:], outer_lo[1:])
+    now_hi[1:] = np.minimum(now_hi[1:], outer_hi[1:])
     panel = _upright_box(f"opened:{el.id}", _corners(g, axes, now_lo - margin, now_hi + margin), _upright_frame(n_out))
     handle = _same_part(graph, el, inside) + d * _unit(art.axis_direction)
     return OpenedPart(el.id, el.parent_id, "prismatic", d, cut, (panel, *_handle_box(el, handle)))
