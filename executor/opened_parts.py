@@ -87,6 +87,17 @@ SAME_PART_M = 0.03
 CACHE_SIZE = 2
 # measured_opening reads the arm's TCP every this many control periods while it holds the part (and the last).
 MEASURE_STRIDE = 20
+# swing_conflicts: the target's part is taken every this far along its opening [rad] (~3 deg, as the door sweep's
+# executor.sweep.SWEEP_ANGLE_STEP_RAD) or [m] ...
+SWING_STEP_RAD = 0.05
+SWING_STEP_M = 0.02
+# ... as points this far apart [m] (executor.sweep's panel spacing) ...
+SWING_POINT_STEP_M = 0.04
+# ... and meets another part where a point that has moved more than this from its closed place [m] ...
+SWING_MOVED_M = 0.05
+# ... lies in that part's box shrunk by its margin and this [m]: neighbouring units' clouds share up to ~3 cm of
+# points (a stove's reached 2.4 cm into the dishwasher beside it), so their boxes overlap that much closed.
+SWING_SHARED_M = 0.03
 # The execution stages in which the hand holds the part: its opening follows the TCP.
 HOLD_STAGES = ("grasp", "pull")
 
@@ -198,7 +209,24 @@ def _same_part(graph: SceneGraph, el: ElementNode, inside) -> np.ndarray:
     return np.concatenate(pts) if pts else np.zeros((0, 3))
 
 
-def _revolute_part(graph: SceneGraph, el: ElementNode, art: Articulation, theta: float) -> OpenedPart:
+@dataclass(frozen=True)
+class _Frame:
+    """A part as scanned (closed), in its own frame: origin (3,) and axes (3, 3, columns) in the world, the part
+    [lo, hi] (3,) there, the parent's extent across the front [outer_lo, outer_hi] (prismatic only), and the
+    region whose points are the part's (cut_lo, cut_hi)."""
+
+    origin: np.ndarray
+    axes: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    cut_lo: np.ndarray
+    cut_hi: np.ndarray
+    outer_lo: np.ndarray | None = None
+    outer_hi: np.ndarray | None = None
+
+
+def _leaf_frame(graph: SceneGraph, el: ElementNode, art: Articulation) -> _Frame:
+    """A revolute part: the leaf frame at the axis point (radial to the grasp point, across into the door, axial)."""
     parent = graph.objects[el.parent_id]
     g, approach = scanned_grasp(graph, el)
     c = np.asarray(art.axis_point, dtype=float)
@@ -213,41 +241,21 @@ def _revolute_part(graph: SceneGraph, el: ElementNode, art: Articulation, theta:
         n_in = -n_in
     lo_ax, hi_ax = door_axial_extent(c, a, _own_points(el, g), parent.points if len(parent.points) else g[None],
                                      _others(graph, el))
-    axes = np.column_stack([u, n_in, a])  # leaf frame at the axis point: radial, across (into the door), axial
     lo = np.array([0.0, 0.0, lo_ax])
     hi = np.array([r + DOOR_EDGE_MARGIN_M, HANDLE_STANDOFF_M + LEAF_THICKNESS_M, hi_ax])
-    cut_lo, grow = lo - np.array([0.0, CUT_FRONT_M, 0.0]), np.full(3, SAME_PART_M)
-    inside = lambda p: _in_box(p, c, axes, cut_lo - grow, hi + grow)
-    cut = np.concatenate([parent.points[_in_box(parent.points, c, axes, cut_lo, hi)].astype(float),
-                          _same_part(graph, el, inside)])
-    R = Rotation.from_rotvec(a * theta).as_matrix()
-    margin = np.full(3, DEFAULT_BOX_MARGIN_M)
-    turned = R @ axes
-    if abs(a[2]) >= math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):  # side-hinged: upright in its own frame
-        frame = _upright_frame(turned[:, 0])
-    else:  # drop-down, lift-up: the upright box around the tilted leaf, along the axis
-        frame = _upright_frame(a)
-    leaf = _upright_box(f"opened:{el.id}", _corners(c, turned, lo - margin, hi + margin), frame)
-    handle = c + (_same_part(graph, el, inside) - c) @ R.T
-    return OpenedPart(el.id, el.parent_id, "revolute", theta, cut, (leaf, *_handle_box(el, handle)))
+    return _Frame(c, np.column_stack([u, n_in, a]), lo, hi, lo - np.array([0.0, CUT_FRONT_M, 0.0]), hi)
 
 
-def _handle_box(el: ElementNode, points_world: np.ndarray) -> tuple[ObstacleBox, ...]:
-    if len(points_world) < MIN_BOX_POINTS:
-        return ()
-    return (box_from_points(f"opened:{el.id}/handle", points_world),)
-
-
-def _prismatic_part(graph: SceneGraph, el: ElementNode, art: Articulation, d: float) -> OpenedPart:
+def _panel_frame(graph: SceneGraph, el: ElementNode) -> _Frame:
+    """A prismatic part: the front frame at the grasp point (out of the front, across, up) and its front panel."""
     parent = graph.objects[el.parent_id]
     g, approach = scanned_grasp(graph, el)
     n_out = -approach
     e1 = np.cross([0.0, 0.0, 1.0], n_out)
     e1 = _unit(e1) if np.linalg.norm(e1) > 1e-6 else _unit(np.cross(n_out, [1.0, 0.0, 0.0]))
     e2 = np.cross(n_out, e1)
-    axes = np.column_stack([n_out, e1, e2])  # front frame at the grasp point: out of the front, across, up
     P = parent.points.astype(float)
-    local = (P - g) @ axes
+    local = (P - g) @ np.column_stack([n_out, e1, e2])
     near = np.all(np.abs(local[:, 1:]) <= PRISMATIC_FACE_WINDOW_M, axis=1)
     face = float(np.percentile(local[near, 0], PRISMATIC_FACE_PERCENTILE)) if near.sum() >= MIN_BOX_POINTS \
         else -HANDLE_STANDOFF_M
@@ -258,23 +266,61 @@ def _prismatic_part(graph: SceneGraph, el: ElementNode, art: Articulation, d: fl
     outer_lo, outer_hi = np.zeros(3), np.zeros(3)
     for k, e in ((1, e1), (2, e2)):
         if slab.sum() >= MIN_BOX_POINTS:
-            s = local[slab, k]
-            outer_lo[k], outer_hi[k] = np.percentile(s, EXTENT_PERCENTILES)
+            outer_lo[k], outer_hi[k] = np.percentile(local[slab, k], EXTENT_PERCENTILES)
             lo[k], hi[k] = door_axial_extent(g, e, own, P[slab], others)
         else:  # no face seen: the element itself
             s = (own - g) @ e
             lo[k], hi[k] = outer_lo[k], outer_hi[k] = float(s.min()), float(s.max())
-    grow = np.full(3, SAME_PART_M)
-    inside = lambda p: _in_box(p, g, axes, lo - grow, np.r_[grow[0], hi[1:] + grow[1:]])
     cut_hi = np.r_[face + CUT_FRONT_M, hi[1:]]  # the face's smear in front of it too
-    cut = np.concatenate([P[_in_box(P, g, axes, lo, cut_hi)], _same_part(graph, el, inside)])
-    shift = d * (_unit(art.axis_direction) @ axes)  # the motion in the front frame
-    now_lo, now_hi = lo + np.minimum(shift, 0.0), hi + np.maximum(shift, 0.0)
+    return _Frame(g, np.column_stack([n_out, e1, e2]), lo, hi, lo, cut_hi, outer_lo, outer_hi)
+
+
+def _part_frame(graph: SceneGraph, el: ElementNode, art: Articulation) -> _Frame:
+    return _leaf_frame(graph, el, art) if art.type == "revolute" else _panel_frame(graph, el)
+
+
+def _cut_and_handle(graph: SceneGraph, el: ElementNode, f: _Frame) -> tuple[np.ndarray, np.ndarray]:
+    """The part's points as scanned (the parent's in its cut region, and the elements on it), and the elements'."""
+    parent = graph.objects[el.parent_id]
+    grow = np.full(3, SAME_PART_M)
+    on_part = _same_part(graph, el, lambda p: _in_box(p, f.origin, f.axes, f.cut_lo - grow, f.cut_hi + grow))
+    P = parent.points.astype(float)
+    return np.concatenate([P[_in_box(P, f.origin, f.axes, f.cut_lo, f.cut_hi)], on_part]), on_part
+
+
+def _revolute_part(graph: SceneGraph, el: ElementNode, art: Articulation, theta: float) -> OpenedPart:
+    f = _leaf_frame(graph, el, art)
+    cut, on_part = _cut_and_handle(graph, el, f)
+    a = f.axes[:, 2]
+    R = Rotation.from_rotvec(a * theta).as_matrix()
+    margin = np.full(3, DEFAULT_BOX_MARGIN_M)
+    turned = R @ f.axes
+    if abs(a[2]) >= math.cos(math.radians(VERTICAL_AXIS_TOL_DEG)):  # side-hinged: upright in its own frame
+        frame = _upright_frame(turned[:, 0])
+    else:  # drop-down, lift-up: the upright box around the tilted leaf, along the axis
+        frame = _upright_frame(a)
+    leaf = _upright_box(f"opened:{el.id}", _corners(f.origin, turned, f.lo - margin, f.hi + margin), frame)
+    handle = f.origin + (on_part - f.origin) @ R.T
+    return OpenedPart(el.id, el.parent_id, "revolute", theta, cut, (leaf, *_handle_box(el, handle)))
+
+
+def _handle_box(el: ElementNode, points_world: np.ndarray) -> tuple[ObstacleBox, ...]:
+    if len(points_world) < MIN_BOX_POINTS:
+        return ()
+    return (box_from_points(f"opened:{el.id}/handle", points_world),)
+
+
+def _prismatic_part(graph: SceneGraph, el: ElementNode, art: Articulation, d: float) -> OpenedPart:
+    f = _panel_frame(graph, el)
+    cut, on_part = _cut_and_handle(graph, el, f)
+    shift = d * (_unit(art.axis_direction) @ f.axes)  # the motion in the front frame
+    now_lo, now_hi = f.lo + np.minimum(shift, 0.0), f.hi + np.maximum(shift, 0.0)
     margin = np.full(3, DEFAULT_BOX_MARGIN_M)  # grown once, after the clip: a margin past the carcass, not two
-    now_lo[1:] = np.maximum(now_lo[1:], outer_lo[1:])
-    now_hi[1:] = np.minimum(now_hi[1:], outer_hi[1:])
-    panel = _upright_box(f"opened:{el.id}", _corners(g, axes, now_lo - margin, now_hi + margin), _upright_frame(n_out))
-    handle = _same_part(graph, el, inside) + d * _unit(art.axis_direction)
+    now_lo[1:] = np.maximum(now_lo[1:], f.outer_lo[1:])
+    now_hi[1:] = np.minimum(now_hi[1:], f.outer_hi[1:])
+    panel = _upright_box(f"opened:{el.id}", _corners(f.origin, f.axes, now_lo - margin, now_hi + margin),
+                         _upright_frame(f.axes[:, 0]))
+    handle = on_part + d * _unit(art.axis_direction)
     return OpenedPart(el.id, el.parent_id, "prismatic", d, cut, (panel, *_handle_box(el, handle)))
 
 
@@ -287,6 +333,63 @@ def opened_part(graph: SceneGraph, element_id: str) -> OpenedPart | None:
     if art.type == "revolute":
         return _revolute_part(graph, el, art, float(el.joint_state))
     return _prismatic_part(graph, el, art, float(el.joint_state))
+
+
+# ------------------------------------------------------------------------------------------- the target's swing
+
+def _inside_any(points: np.ndarray, boxes, shrink_m: float) -> np.ndarray:
+    """(N,) bool: which points (N, 3) lie inside one of the upright boxes shrunk by `shrink_m` on every side."""
+    hit = np.zeros(len(points), bool)
+    for b in boxes:
+        half = b.half_extents_m - shrink_m
+        if np.all(half > 0):
+            hit |= _in_box(points, b.T_world_box[:3, 3], b.T_world_box[:3, :3], -half, half)
+    return hit
+
+
+def _part_points(lo: np.ndarray, hi: np.ndarray, step_m: float) -> np.ndarray:
+    """A grid of points (K, 3) over the box [lo, hi] (3,) of a part's own frame, `step_m` apart at most."""
+    axes = [np.linspace(lo[k], hi[k], max(2, int(math.ceil((hi[k] - lo[k]) / step_m)) + 1)) for k in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def swing_conflicts(graph: SceneGraph, element_id: str, opening: float | None = None) -> list[tuple[str, float]]:
+    """What the target's own part would run into on its way open: the other elements standing open whose parts
+    (opened_obstacles' boxes, less their margin) hold a point of the target's part that has moved more than
+    SWING_MOVED_M from where it was closed, between closed and `opening` [rad or m] (None: its articulation's
+    range); each with the opening where they first meet, in graph order. The part is the one opened_part models
+    (the leaf, or the front panel), points SWING_POINT_STEP_M apart, taken every SWING_STEP_RAD or
+    SWING_STEP_M of the opening, and the other parts' boxes less their margin and SWING_SHARED_M. A neighbour
+    standing open just beside the closed part, or a box that reaches a centimetre or two into the target's carcass
+    (neighbouring clouds share a few points), is no conflict; a door coming down onto a neighbour's leaf standing
+    past a right angle in front of it is. [] without an
+    articulation, or where nothing else stands open."""
+    el = graph.elements[element_id]
+    art = el.articulation
+    if art is None:
+        return []
+    opening = float(art.range if opening is None else opening)
+    others = [(p.element_id, p.boxes) for p in opened_obstacles(graph, exclude=(element_id,)).parts]
+    if not others or opening <= 0:
+        return []
+    f = _part_frame(graph, el, art)
+    closed = f.origin + _part_points(f.lo, f.hi, SWING_POINT_STEP_M) @ f.axes.T
+    a = _unit(art.axis_direction)
+    if art.type == "revolute":
+        steps = np.linspace(0.0, opening, max(2, int(math.ceil(opening / SWING_STEP_RAD)) + 1))[1:]
+        at = lambda t: art.axis_point + (closed - art.axis_point) @ Rotation.from_rotvec(a * t).as_matrix().T
+    else:
+        steps = np.linspace(0.0, opening, max(2, int(math.ceil(opening / SWING_STEP_M)) + 1))[1:]
+        at = lambda t: closed + t * a
+    out, left = [], dict(others)
+    for t in steps:
+        pts = at(float(t))
+        moved = pts[np.linalg.norm(pts - closed, axis=1) > SWING_MOVED_M]
+        for other in [o for o, _ in others if o in left]:
+            if np.any(_inside_any(moved, left[other], DEFAULT_BOX_MARGIN_M + SWING_SHARED_M)):
+                out.append((other, float(t)))
+                del left[other]
+    return sorted(out, key=lambda x: [o for o, _ in others].index(x[0]))
 
 
 # ------------------------------------------------------------------------------------------- the world
@@ -430,4 +533,4 @@ def record_joint_state(graph: SceneGraph, element_id: str, opening: float) -> fl
 
 
 __all__ = ["OpenedPart", "OpenedParts", "scanned_grasp", "mark_boxes", "measured_opening", "opened_obstacles",
-           "opened_part", "opened_world", "record_joint_state", "with_opened_parts"]
+           "opened_part", "opened_world", "record_joint_state", "swing_conflicts", "with_opened_parts"]

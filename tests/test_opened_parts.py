@@ -18,7 +18,7 @@ from artisg.features import HashingEncoder, embed_graph
 from artisg.memory import Articulation, CollisionWorld, ElementNode, ObjectNode, SceneGraph, VoxelState
 from executor.execute import ExecutionReport
 from executor.opened_parts import (measured_opening, opened_obstacles, opened_part, record_joint_state,
-                                   with_opened_parts)
+                                   swing_conflicts, with_opened_parts)
 from executor.placement import BASE_RADIUS_M
 from executor.planner import Planner, plan_open
 
@@ -173,6 +173,43 @@ def test_a_drop_down_door_is_boxed_with_what_lies_under_it():
     np.testing.assert_allclose(leaf.T_world_box[:3, 0], [0, -1, 0], atol=1e-9)  # along the axis, upright
     c = corners(leaf)
     assert c[:, 0].min() < -0.75 and c[:, 2].min() < 0.1 and c[:, 2].max() > 0.25
+
+
+def dishwasher_beside_a_cabinet(cabinet_open_rad: float, shared_m: float = 0.0) -> SceneGraph:
+    """A dishwasher (front x = 0, y 0..0.6, drop-down door hinged along y at z 0.1) and on its -y side a cabinet
+    (y -0.61..-0.01) hinged at y = -0.01, next to it, its door `cabinet_open_rad` open (past a right angle it leans
+    over the dishwasher's front); the cabinet's cloud reaches `shared_m` into the dishwasher (a segmentation's
+    leak)."""
+    rng = np.random.default_rng(4)
+    g = SceneGraph()
+    pts = box_points([0, -0.61, 0], [0.55, -0.01 + shared_m, 0.85], rng, SPACING_M)
+    g.add_object(ObjectNode("cabinet_0", "cabinet", points=pts))
+    art = Articulation("revolute", [0.0, -0.01, 0.45], [0, 0, -1.0], range=1.8)
+    bar = np.array([-0.03, -0.55, 0.7]) + np.linspace(-0.07, 0.07, 20)[:, None] * [0, 0, 1]
+    g.add_element(ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", points=bar, articulation=art,
+                              joint_state=cabinet_open_rad))
+    g.add_object(ObjectNode("dishwasher_0", "dishwasher", points=box_points([0, 0.0, 0.1], [0.6, 0.6, 0.85], rng,
+                                                                             SPACING_M)))
+    art = Articulation("revolute", [0.0, 0.3, 0.1], [0, -1.0, 0], range=1.45)
+    bar = np.array([-0.03, 0.3, 0.78]) + np.linspace(-0.2, 0.2, 30)[:, None] * [0, 1, 0]
+    g.add_element(ElementNode("dishwasher_0/handle_0", "handle", "dishwasher_0", points=bar, articulation=art))
+    return g
+
+
+def test_a_door_coming_down_onto_a_neighbour_standing_open_is_foreseen():
+    """Failure class 'the target's own swing blocked': kitchen seed 0's dishwasher, pulled down beside a cabinet
+    door standing 1.7 rad open (leaning 12 cm over the dishwasher's front), stalled at 0.14 rad on the hand-force
+    reflex (127 N). The memory says so before anything moves: the dishwasher's door meets the cabinet's at
+    about 0.1 rad. A cabinet door at a right angle stands beside the dishwasher's swing, and a neighbour's cloud
+    reaching a few centimetres into the dishwasher is no conflict."""
+    blocked = swing_conflicts(dishwasher_beside_a_cabinet(1.7), "dishwasher_0/handle_0")
+    assert [e for e, _ in blocked] == ["cabinet_0/handle_0"]
+    assert 0.03 < blocked[0][1] < 0.4
+    assert swing_conflicts(dishwasher_beside_a_cabinet(1.5), "dishwasher_0/handle_0") == []
+    assert swing_conflicts(dishwasher_beside_a_cabinet(1.5, shared_m=0.025), "dishwasher_0/handle_0") == []
+    assert swing_conflicts(dishwasher_beside_a_cabinet(0.0), "dishwasher_0/handle_0") == []  # nothing open
+    # The cabinet's own swing meets nothing: the dishwasher stands closed.
+    assert swing_conflicts(dishwasher_beside_a_cabinet(1.7), "cabinet_0/handle_0") == []
 
 
 # ------------------------------------------------------------------------------------------------- the world

@@ -132,11 +132,12 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     Each step: position (1-based), element (true id), kind, node (the memory's element), success, reason,
     opening_fraction (the simulator's, the score), joint_state (what the executor measured and the memory now
     holds, or None where it held nothing), open_before (the true elements the simulator had open, > 2 % of
-    their range, when the step started) and believed_open (those the memory said were open).
+    their range, when the step started), believed_open (those the memory said were open) and swing_blocked_by
+    ([element, opening] the memory says the target's own part meets on its way open: opened_parts.swing_conflicts).
     """
     from artisg.eval.open_eval import MATCH_DISTANCE_M, run_open, task_opening
     from artisg.sim.scene import build_scene
-    from executor.opened_parts import measured_opening, record_joint_state, with_opened_parts
+    from executor.opened_parts import measured_opening, record_joint_state, swing_conflicts, with_opened_parts
     from robots.panda import load_pinocchio
 
     if mode not in MODES:
@@ -187,6 +188,9 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
             _say(f"{where}: {k + 1}/{len(order)} {eid}: FAILED ({step['reason']})", log)
             continue
         step["node"] = node.id
+        # What the memory says the target's own part would run into on its way open (none blind: it knows nothing).
+        owner = {n: e for e, n in node_of.items()}
+        step["swing_blocked_by"] = [[owner.get(n, n), round(t, 3)] for n, t in swing_conflicts(memory, node.id)]
         t1 = time.perf_counter()
         plan_graph, opened = (memory, None) if blind else with_opened_parts(memory, exclude=(node.id,))
         try:
