@@ -25,7 +25,10 @@ from artisg.sim.sim_scene import SimScene
 
 SUCCESS_FRACTION = 0.8
 TARGET_FRACTION_OF_RANGE = 0.7  # target opening when the graph holds no demonstrated range
-MATCH_DISTANCE_M = 0.15  # a graph element farther than this from every true element is matched to none
+MATCH_DISTANCE_M = 0.15
+# A push this strong (half the reflex's thresholds) makes the probe note the simulator's contacts [Nm], [N].
+CONTACT_SNAPSHOT_TORQUE_NM = 15.0
+CONTACT_SNAPSHOT_FORCE_N = 15.0  # a graph element farther than this from every true element is matched to none
 
 
 @dataclass
@@ -50,8 +53,8 @@ class OpenResult:
         clearance_m: per planned move, the smallest clearance of the arm to the memory's collision world [m]
             (executor.planner.OpenPlan.clearance_m; a second stance's moves as "stance2/<move>"); empty
             without a collision world.
-        contacts: where a contact reflex stopped the run, the simulator's contacts of the robot with the scene when it
-            had stopped, "robot geom -> scene geom (scene body)" (read on the simulator's side, for the report; the
+        contacts: where a contact reflex stopped the run, the simulator's contacts of the robot with the scene at the
+            last strong push (OpeningProbe), else when it had stopped, "robot geom -> scene geom (scene body)" (read on the simulator's side, for the report; the
             executor never sees them); else empty.
     """
 
@@ -112,6 +115,7 @@ class OpeningProbe:
         self._joint = joint_name
         self._closed = float(closed)
         self._opening: list[float] = []
+        self.contacts: list[str] = []  # the simulator's robot contacts at the last strong push (send_command)
         self._read = self._qpos_reader(world, joint_name)
 
     @staticmethod
@@ -133,6 +137,13 @@ class OpeningProbe:
     def send_command(self, command):
         state = self._world.send_command(command)
         self._opening.append(self._read() - self._closed)
+        # The simulator's contacts when the robot feels a push (the reflex may trip on it, after which the hand
+        # bounces clear): the last such snapshot names what was hit.
+        if (float(np.abs(state.tau_ext_nm).max()) > CONTACT_SNAPSHOT_TORQUE_NM
+                or float(np.linalg.norm(state.f_ext_n)) > CONTACT_SNAPSHOT_FORCE_N):
+            pairs = scene_contacts(self._world)
+            if pairs:
+                self.contacts = pairs
         return state
 
     def series(self, n: int) -> np.ndarray:
@@ -293,7 +304,7 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     if not report.completed:
         result.reason = f"execution: {report.reason}: {report.detail}"
         if report.reason == "contact_force":
-            result.contacts = scene_contacts(world)
+            result.contacts = probe.contacts or scene_contacts(world)
             if result.contacts:
                 result.reason += f"; simulator contacts: {', '.join(result.contacts)}"
     elif not result.success:
