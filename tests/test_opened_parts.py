@@ -311,6 +311,46 @@ def test_a_door_left_open_in_front_of_the_target_fails_planning_saying_so(planne
         plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner, extra_boxes=opened.boxes)
 
 
+def chest(n_drawers: int, open_drawers: tuple[int, ...], pulled_m: float = 0.33) -> SceneGraph:
+    """A chest of `n_drawers` stacked demonstrated drawers (front x = 0, y -0.3..0.3, z 0.1..0.8, horizontal bars),
+    those in `open_drawers` (0 = the lowest) standing `pulled_m` out."""
+    rng = np.random.default_rng(5)
+    g = SceneGraph(meta={"scene": "synthetic-chest"})
+    g.add_object(ObjectNode("drawer_0", "drawer", points=box_points([0, -0.3, 0], [0.5, 0.3, 0.8], rng, SPACING_M)))
+    pitch = 0.7 / n_drawers
+    for k in range(n_drawers):
+        handle = np.array([-0.03, 0.0, 0.1 + (k + 0.5) * pitch])
+        art = Articulation("prismatic", handle, [-1, 0, 0], range=0.35)
+        traj = demonstration(handle, tip_rotation([1, 0, 0], [0, 1, 0]), art, 0.35, rng)
+        bar = handle + np.linspace(-0.1, 0.1, 30)[:, None] * [0, 1, 0]
+        g.add_element(ElementNode(f"drawer_0/handle_{k}", "handle", "drawer_0", points=bar, articulation=art,
+                                  trajectory=traj, n_demonstrations=1, joint_state=pulled_m * (k in open_drawers)))
+    embed_graph(g, HashingEncoder())
+    return g
+
+
+def test_a_drawer_left_open_below_the_target(planner):
+    """Failure class 'a drawer left open below the target' (pantry seed 1, blind: the arm placed into an open
+    drawer of the same chest, 5972 N at the first period): the middle drawer of three stands 0.33 m out; planned
+    blind, the arm opening the top one runs into it; planned with the joint state, it keeps clear or the plan is
+    refused (here the pre-grasp's forearm cannot keep clear of it: SceneCollisionError)."""
+    from executor.errors import CollisionError, IKFailed, Unreachable
+
+    g = chest(3, open_drawers=(1,))
+    g.collision_world = world_for(g)
+    drawer = opened_obstacles(g).boxes
+    blind = plan_open(g, "drawer", element_id="drawer_0/handle_2", planner=planner)
+    assert _leaf_clearance(planner, blind, drawer)[0] < -0.02
+    aware_graph, opened = with_opened_parts(g, exclude=("drawer_0/handle_2",))
+    try:
+        aware = plan_open(aware_graph, "drawer", element_id="drawer_0/handle_2", planner=planner,
+                          extra_boxes=opened.boxes)
+    except (CollisionError, IKFailed, Unreachable) as exc:
+        assert "pregrasp" in str(exc) or "approach" in str(exc) or isinstance(exc, Unreachable), exc
+    else:
+        assert min(_leaf_clearance(planner, aware, drawer)) >= 0.0
+
+
 @pytest.mark.xfail(strict=True, reason="plan_open does not read the memory's joint states yet (executor.opened_parts "
                                        "is to be wired into it): remove this mark when it does")
 def test_plan_open_itself_keeps_clear_of_a_door_left_open(planner):
