@@ -65,6 +65,8 @@ def test_a_sequence_runs_end_to_end_in_one_room():
     assert (first["position"], second["position"]) == (1, 2)
     assert first["open_before"] == [] and first["believed_open"] == []
     assert first["success"], first["reason"]
+    assert first["disturbed"] == {} and first["room_after"]["drawer_0/drawer_0_slide"] == pytest.approx(
+        first["opening"], abs=1e-3)
     assert first["joint_state"] == pytest.approx(first["opening"], rel=0.15)
     assert second["open_before"] == ["drawer_0/handle_0"] and second["believed_open"] == ["drawer_0/handle_0"]
     assert report["overall"]["n"] == 2 and set(report["by_position"]) == {"1", "2"}
@@ -73,6 +75,23 @@ def test_a_sequence_runs_end_to_end_in_one_room():
                                  "--demo-fps 15 --max-elements 2")
     table = sequence_table(report)
     assert "rerun: artisg eval scene" in table and "all" in table
+
+
+def test_a_run_that_moves_another_part_of_the_room_is_no_success():
+    """The simulated lift column of a base placed in an open door's way shuts it without any reflex (kitchen seed
+    2, blind: a cabinet door 1.589 -> 0.013 rad while the wall cabinet above opened 99 %): the step is scored by
+    what else it moved, beyond 5 % of a joint's range."""
+    from types import SimpleNamespace
+
+    from artisg.eval.scene_sequence import _disturbed
+
+    joints = {"cabinet_1/door_hinge": SimpleNamespace(range=(0.0, 1.6)), "drawer_0/drawer_0_slide": SimpleNamespace(
+        range=(0.0, 0.4)), "wall_cabinet_2/door_hinge": SimpleNamespace(range=(0.0, 1.5))}
+    before = {"cabinet_1/door_hinge": 1.589, "drawer_0/drawer_0_slide": 0.35}
+    after = {"cabinet_1/door_hinge": 0.013, "drawer_0/drawer_0_slide": 0.345, "wall_cabinet_2/door_hinge": 1.446}
+    assert _disturbed(joints, before, after, "wall_cabinet_2/door_hinge") == {"cabinet_1/door_hinge": [1.589, 0.013]}
+    assert _disturbed(joints, {}, {"drawer_0/drawer_0_slide": 0.03}, "x") == {"drawer_0/drawer_0_slide": [0.0, 0.03]}
+    assert _disturbed(joints, before, dict(before), "x") == {}
 
 
 @pytest.mark.parametrize("argv, expected", [

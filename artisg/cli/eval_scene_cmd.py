@@ -44,7 +44,8 @@ def add_parser(sub) -> None:
                         "what stands open: the executor before joint states) and/or alone (each element from the "
                         "closed room), and report them beside it")
     s.add_argument("--keep-memories", metavar="DIR", default=None,
-                   help="save each scene's memory (as built) in this existing folder as <family>-s<seed>.npz")
+                   help="save each scene's memory (as built) in this existing folder as <family>-s<seed>.npz; one "
+                        "already there is used instead of building it (same --frames, --demo-fps, --max-elements)")
     s.add_argument("--json", action="store_true", help="print one JSON document and no progress")
     add_record_options(s)
     s.set_defaults(run=_scene)

@@ -10,8 +10,10 @@ what stands open only through the memory: after each run the opening it measured
 the room through executor.opened_parts (the moving parts cut out of the scanned collision world where they
 were and marked where they stand).
 
-Success of one step is run_open's: the joint reached 80 % of the demonstrated opening without a reflex. The
-report gives it per position in the sequence, per kind and overall, with 95 % Wilson intervals.
+Success of one step is run_open's (the joint reached 80 % of the demonstrated opening without a reflex), and no
+other part of the room moved by more than DISTURB_SHARE of its range (the simulated lift column shuts an open
+door standing where the base was placed without any reflex: the arm never feels it). The report gives it per
+position in the sequence, per kind and overall, with 95 % Wilson intervals.
 
 Case set S (``seed``) draws scene seeds from its block 1000 S .. 1000 S + 999 as the rollouts do
 (artisg.eval.rollouts.scene_seed_block): scene k of the run is family ``families[k % len(families)]`` at scene
@@ -40,6 +42,9 @@ FAMILIES = ("kitchen", "pantry", "tabletop")
 SCAN_FRAMES = 80  # as the rollouts' memories
 ORDER_RNG_TAG = 0x5E0  # the order's random stream: (tag, scene seed)
 METHOD = "memory"
+# A run that moves another part of the room by more than this share of its joint's range knocked it (the lift
+# column of a base placed in an open door's way shuts it without a reflex: the arm never feels it): not a success.
+DISTURB_SHARE = 0.05
 # How a scene's order is run: "aware" (the memory told what stands open, each run in the room the earlier ones
 # left), and for comparison "blind" (the same room, the memory never told: the executor before joint states) and
 # "alone" (each element from the closed room, as a rollout case: what the element costs by itself).
@@ -133,7 +138,9 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     opening_fraction (the simulator's, the score), joint_state (what the executor measured and the memory now
     holds, or None where it held nothing), open_before (the true elements the simulator had open, > 2 % of
     their range, when the step started), believed_open (those the memory said were open) and swing_blocked_by
-    ([element, opening] the memory says the target's own part meets on its way open: opened_parts.swing_conflicts).
+    ([element, opening] the memory says the target's own part meets on its way open: opened_parts.swing_conflicts),
+    disturbed ({scene joint: [before, after]} the run moved by more than DISTURB_SHARE of its range: such a step is
+    no success, whatever the target reached) and room_after (every scene joint where the run left it).
     """
     from artisg.eval.open_eval import MATCH_DISTANCE_M, run_open, task_opening
     from artisg.sim.scene import build_scene
@@ -192,6 +199,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         owner = {n: e for e, n in node_of.items()}
         step["swing_blocked_by"] = [[owner.get(n, n), round(t, 3)] for n, t in swing_conflicts(memory, node.id)]
         t1 = time.perf_counter()
+        before = dict(sim_joints)
         plan_graph, opened = (memory, None) if blind else with_opened_parts(memory, exclude=(node.id,))
         try:
             r = run_open(scene, plan_graph, obj.label, method=METHOD, seed=case.seed, intended_element=el_truth,
@@ -203,6 +211,12 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         d = r.as_dict()
         step.update({key: d[key] for key in ("success", "reason", "opening", "opening_target", "opening_fraction",
                                              "peak_force_n", "stances", "contacts")})
+        step["disturbed"] = _disturbed(joints, before, sim_joints, joint.name)
+        if step["disturbed"] and step["success"]:
+            step["success"] = False
+            step["reason"] = "moved other parts of the room: " + ", ".join(
+                f"{name} {a:.3f} -> {b:.3f}" for name, (a, b) in step["disturbed"].items())
+        step["room_after"] = {name: round(v, 4) for name, v in sim_joints.items()}
         step["timings_s"] = {"plan": round(d["timings_s"].get("plan", 0.0), 2), "step": 0.0}
         measured = None if r.report is None or node.articulation is None else \
             measured_opening(r.report, node.articulation, pin)
@@ -217,6 +231,20 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         _say(f"{where}: {k + 1}/{len(order)} {eid}: {'success' if step['success'] else 'FAILED'} "
              f"({100 * (step['opening_fraction'] or 0):.0f} %, measured {step['joint_state']}, {belief}){why}", log)
     out["timings_s"]["total"] = round(time.perf_counter() - t0, 1)
+    return out
+
+
+def _disturbed(joints: dict, before: dict[str, float], after: dict[str, float], target: str) -> dict[str, list]:
+    """The scene joints other than `target` that a run moved by more than DISTURB_SHARE of their range:
+    {name: [before, after]} [rad or m] (a joint absent from a state stands closed)."""
+    out = {}
+    for name, j in joints.items():
+        if name == target:
+            continue
+        lo, hi = j.range
+        a, b = before.get(name, lo), after.get(name, lo)
+        if abs(b - a) > DISTURB_SHARE * abs(hi - lo):
+            out[name] = [round(a, 4), round(b, 4)]
     return out
 
 
@@ -262,7 +290,8 @@ def run_scene_sequences(n_scenes: int, *, families: Sequence[str] = DEFAULT_FAMI
     `compare`: modes ("blind", "alone": run_sequence) each scene's order also runs in, on the same memory; each
     one's figures under its name (overall, by_position, by_kind, by_open_before), its steps as each scene's
     entry of that name. `keep_memories`: an existing folder to save each scene's memory in (as built, closed),
-    ``<family>-s<seed>.npz``, to rerun a step from."""
+    ``<family>-s<seed>.npz``, to rerun a step from; a memory already there is loaded instead of built (the caller
+    vouches that it was built with the same frames, demonstration rate and elements)."""
     compare = tuple(compare)
     bad = [m for m in compare if m not in MODES[1:]]
     if bad:
@@ -290,7 +319,8 @@ def run_scene_sequences(n_scenes: int, *, families: Sequence[str] = DEFAULT_FAMI
                      "scene_seed_block": list(scene_seed_block(seed)), "workers": workers, "scan_frames": scan_frames,
                      "demo_fps": demo_fps, "max_elements": max_elements, "method": METHOD,
                      "compare": list(compare), "keep_memories": keep_memories,
-                     "success": "the joint reaches 80 % of the demonstrated opening, every earlier one left open"},
+                     "success": "the joint reaches 80 % of the demonstrated opening without a reflex, no other part "
+                                "moved by more than 5 % of its range; every earlier one left open"},
         **_figures([s for r in rows for s in r["steps"]]),
         "scenes": rows,
         "command": command_line(families, n_scenes, seed, workers, scan_frames, demo_fps, max_elements, compare,
@@ -320,18 +350,23 @@ def _run_args(a) -> dict:
     kw = dict(scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements, log=log)
     memory = None
     if compare or keep_memories is not None:
+        from pathlib import Path
+
+        from artisg.memory import load_graph, save_graph
+
         t0 = time.perf_counter()
-        try:
-            memory = build_scene_memory(case, scan_frames=scan_frames, demo_fps=demo_fps, max_elements=max_elements)
-        except ArtisgError:  # run_sequence builds it again and reports the failure per step
-            memory = None
+        kept = None if keep_memories is None else Path(keep_memories) / f"{case.family}-s{case.seed}.npz"
+        if kept is not None and kept.is_file():  # built before with these settings (the caller vouches)
+            memory = load_graph(kept)
+        else:
+            try:
+                memory = build_scene_memory(case, scan_frames=scan_frames, demo_fps=demo_fps,
+                                            max_elements=max_elements)
+            except ArtisgError:  # run_sequence builds it again and reports the failure per step
+                memory = None
+            if memory is not None and kept is not None:
+                save_graph(memory, kept)
         built_s = time.perf_counter() - t0
-        if memory is not None and keep_memories is not None:
-            from pathlib import Path
-
-            from artisg.memory import save_graph
-
-            save_graph(memory, Path(keep_memories) / f"{case.family}-s{case.seed}.npz")
     out = run_sequence(case, memory=None if memory is None else copy.deepcopy(memory), **kw)
     if memory is not None:
         out.setdefault("timings_s", {})["memory"] = round(built_s, 1)
