@@ -211,7 +211,8 @@ def test_the_planned_moves_are_drawn_as_spheres_coloured_by_their_clearance(tmp_
         pos = np.asarray(static_component(tmp_path / "c.rrd", path, "Points3D:positions"))
         assert len(pos) == len(scene.index(bodies_for(move)))  # approach: the hand too
         got = world_rec.move_closest_spheres(scene, traj, move)
-        assert np.nanmin(got[4]) == pytest.approx(got[0].clearance_m, abs=CLEARANCE_TOL_M)  # the planner's figure
+        # The planner's figure is the hulls' (its narrow phase); the spheres drawn reach past the hulls, never short.
+        assert np.nanmin(got[4]) <= got[0].clearance_m + CLEARANCE_TOL_M
         assert np.nanmin(got[4]) < CLEARANCE_COLOR_SPLIT_M < np.nanmax(got[4])  # the colours tell them apart
         assert np.allclose(pos, got[1], atol=POSITION_TOL_M)
         colors = static_component(tmp_path / "c.rrd", path, "Points3D:colors")

@@ -87,8 +87,9 @@ class OpenResult:
 
 def scene_contacts(world) -> list[str]:
     """The simulated robot's contacts with the scene now, "robot geom -> scene geom (scene body)", each pair once."""
+    read = getattr(world, "robot_contact_bodies", None)  # a simulated world's; another robot has none to give
     out = []
-    for robot_geom, other, body in world.robot_contact_bodies():
+    for robot_geom, other, body in (read() if read is not None else ()):
         text = f"{robot_geom} -> {other or '(unnamed geom)'} ({body or 'world'})"
         if text not in out:
             out.append(text)
@@ -139,8 +140,9 @@ class OpeningProbe:
         self._opening.append(self._read() - self._closed)
         # The simulator's contacts when the robot feels a push (the reflex may trip on it, after which the hand
         # bounces clear): the last such snapshot names what was hit.
-        if (float(np.abs(state.tau_ext_nm).max()) > CONTACT_SNAPSHOT_TORQUE_NM
-                or float(np.linalg.norm(state.f_ext_n)) > CONTACT_SNAPSHOT_FORCE_N):
+        tau, force = getattr(state, "tau_ext_nm", None), getattr(state, "f_ext_n", None)
+        if tau is not None and force is not None and (float(np.abs(tau).max()) > CONTACT_SNAPSHOT_TORQUE_NM
+                                                      or float(np.linalg.norm(force)) > CONTACT_SNAPSHOT_FORCE_N):
             pairs = scene_contacts(self._world)
             if pairs:
                 self.contacts = pairs
