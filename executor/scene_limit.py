@@ -34,6 +34,9 @@ class SceneCollisionLimit(mink.Limit):
         self.scene = scene
         self.index = scene.index(bodies)
         self.bodies = tuple(dict.fromkeys(scene.spheres.body_names[k] for k in self.index))
+        names = np.array([scene.spheres.body_names[k] for k in self.index])
+        self._mine = {name: names == name for name in self.bodies}  # each body's spheres among self.index
+        self._body_id = {name: scene.model.body(name).id for name in self.bodies}
         self._jac = np.zeros((3, scene.model.nv))
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.Constraint:
@@ -46,28 +49,34 @@ class SceneCollisionLimit(mink.Limit):
         r = sp.radii_m[idx]
         clear = surface_distance(sc.world, centres) - r
         clear[centres[:, 2] - r < FLOOR_BAND_M] = np.inf
-        rows, bounds = [], []
+        near, pts_base, pts = [], [], []
         for name in self.bodies:
-            mine = np.array([sp.body_names[k] == name for k in idx])
-            if not np.any(clear[mine] < SCENE_DETECTION_DISTANCE_M):
+            if not np.any(clear[self._mine[name]] < SCENE_DETECTION_DISTANCE_M):
                 continue
-            body = model.body(name).id
-            pts_base = sp.hull_points_body_m[name] @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
-            pts = pts_base @ R.T + t
-            keep = pts[:, 2] >= FLOOR_BAND_M
-            if not keep.any():
+            body = self._body_id[name]
+            p_base = sp.hull_points_body_m[name] @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+            p_base = p_base[p_base @ R[2] + t[2] >= FLOOR_BAND_M]  # the floor band is the floor slab's
+            if len(p_base):
+                near.append(body)
+                pts_base.append(p_base)
+                pts.append(p_base @ R.T + t)
+        rows, bounds = [], []
+        if not near:
+            return mink.Constraint()
+        # The near bodies' hull points in one query, then each body's nearest point and the field's gradient there.
+        dist = surface_distance(sc.world, np.concatenate(pts))
+        ends = np.cumsum([len(p) for p in pts])
+        nearest = [int(np.argmin(seg)) for seg in np.split(dist, ends[:-1])]
+        grads = sc.world.gradient(np.array([p[j] for p, j in zip(pts, nearest)])) @ R  # world -> base frame
+        for body, p_base, j, d, g in zip(near, pts_base, nearest, np.split(dist, ends[:-1]), grads):
+            if d[j] >= SCENE_DETECTION_DISTANCE_M:
                 continue
-            dist = surface_distance(sc.world, pts[keep])
-            j = int(np.argmin(dist))
-            if dist[j] >= SCENE_DETECTION_DISTANCE_M:
-                continue
-            g = sc.world.gradient(pts[keep][j][None])[0] @ R  # world -> base frame
             n = float(np.linalg.norm(g))
             if n < 1e-9:
                 continue
-            mujoco.mj_jac(model, data, self._jac, None, pts_base[keep][j], body)
+            mujoco.mj_jac(model, data, self._jac, None, p_base[j], body)
             rows.append(-(g / n) @ self._jac)
-            gap = float(dist[j]) - SCENE_MIN_DISTANCE_M
+            gap = float(d[j]) - SCENE_MIN_DISTANCE_M
             bounds.append(SCENE_LIMIT_GAIN * gap if gap > 0 else 0.0)
         if not rows:
             return mink.Constraint()

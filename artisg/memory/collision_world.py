@@ -8,6 +8,7 @@ queries, which the memory stores and the executor plans against. See docs/collis
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -106,15 +107,17 @@ class CollisionWorld:
         state_grid = np.array(state_grid, dtype=np.uint8, order="C")
         return cls(np.array(origin_m, dtype=np.float64), float(voxel_size_m), state_grid, bool(unknown_is_occupied))
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int, int]:
         """Voxels along x, y, z."""
         return tuple(int(n) for n in self.state_grid.shape)
 
-    @property
+    @functools.cached_property
     def upper_m(self) -> np.ndarray:
-        """World position of the grid's maximum corner [m], shape (3,)."""
-        return self.origin_m + self.voxel_size_m * np.array(self.shape)
+        """World position of the grid's maximum corner [m], shape (3,), read-only."""
+        upper = self.origin_m + self.voxel_size_m * np.array(self.shape)
+        upper.setflags(write=False)
+        return upper
 
     def fractions(self) -> dict[str, float]:
         """Share of the grid's voxels in each state, by state name (lower case)."""
@@ -159,11 +162,15 @@ class CollisionWorld:
         """Signed distance [m] from points (N, 3) [m] in the world to the nearest obstacle surface, shape (N,):
         trilinear interpolation of `sdf_m`; negative inside obstacles. Outside the grid: 0.0 when unknown
         space is occupied, else +inf."""
-        corners, f, inside = self._corners(points_world)
-        fx, fy, fz = f[:, 0, None, None], f[:, 1, None], f[:, 2]
-        cx = corners[:, 0] * (1 - fx) + corners[:, 1] * fx  # (N, 2, 2)
-        cy = cx[:, 0] * (1 - fy) + cx[:, 1] * fy  # (N, 2)
-        d = cy[:, 0] * (1 - fz) + cy[:, 1] * fz
+        from scipy import ndimage
+
+        p = _points(points_world)
+        inside = np.all((p >= self.origin_m) & (p <= self.upper_m), axis=1)
+        # Voxel-centre coordinates, clamped so that the half voxel along the grid's faces takes the nearest
+        # centre's value (as `_corners`); scipy's C trilinear interpolation is 4-5x faster than numpy's for the
+        # few dozen points an IK step asks about.
+        g = np.clip((p - self.origin_m) / self.voxel_size_m - 0.5, 0.0, np.array(self.shape) - 1.0)
+        d = ndimage.map_coordinates(self.sdf_m, g.T, output=np.float64, order=1, mode="nearest", prefilter=False)
         d[~inside] = 0.0 if self.unknown_is_occupied else np.inf
         return d
 
