@@ -11,7 +11,8 @@ whose ``joint_state`` is not 0 (the opening the robot measured when it last left
 and the collision world with (a) cut out and (b) marked OCCUPIED, so that every check made against the scanned
 scene (placement's base body, the IK's scene limit, the arm's and hand's path checks, a mobile base's drive)
 sees the door where it stands. The boxes serve the box-based checks (placement footprints, the IK's box
-avoidance): ``plan_open(..., extra_boxes=opened.boxes)``.
+avoidance). ``executor.planner.plan_open`` applies both itself (``with_opened_parts``, the target excepted), and
+so does ``executor.stances`` for the drive between two stances: a caller passes the memory as it is.
 
 The part, from the graph alone (frames: world, z up; lengths m, angles rad):
 
@@ -129,7 +130,7 @@ class OpenedParts:
     Attributes:
         world: the graph's collision world with the open parts cut out where they were scanned and marked
             occupied where they stand (None: the graph has none); the graph's own world where nothing stands open.
-        boxes: the parts where they stand, for plan_open's ``extra_boxes``.
+        boxes: the parts where they stand (plan_open adds them to the graph's obstacle boxes).
         parts: one OpenedPart per element standing open, in graph order.
     """
 
@@ -469,12 +470,39 @@ def opened_obstacles(graph: SceneGraph, exclude=()) -> OpenedParts:
 
 
 def with_opened_parts(graph: SceneGraph, exclude=()) -> tuple[SceneGraph, OpenedParts]:
-    """A shallow copy of `graph` whose collision world is opened_obstacles' (nodes shared), and the parts: what to
-    plan with until plan_open reads the joint states itself (``plan_open(copy, ..., extra_boxes=parts.boxes)``)."""
+    """The graph as the planner sees it, and the parts: a shallow copy of `graph` whose collision world is
+    opened_obstacles' (nodes shared), with `graph.collision_world` untouched; `graph` itself where that world is
+    the graph's own (nothing stands open, or no collision world: no copy, no world built). plan_open calls it
+    with its target excepted, plan_open_in_stances for the drive; the parts' boxes are ``opened.boxes``.
+
+    Idempotent: a graph this returned is opened from the scanned world its world came from (opened_obstacles), so
+    calling it again, with the same or another `exclude`, neither cuts nor marks twice."""
     opened = opened_obstacles(graph, exclude)
+    if opened.world is graph.collision_world:
+        return graph, opened
     out = copy.copy(graph)
     out.collision_world = opened.world
     return out, opened
+
+
+def as_scanned(graph: SceneGraph) -> SceneGraph:
+    """The graph as scanned, every element closed: a shallow copy whose elements with a joint state are copies at
+    0 (the others shared) and whose collision world is the scanned one (a with_opened_parts copy's own scanned
+    world); `graph` itself where nothing stands open and its world is the scanned one. What a plan that must not
+    know what stands open plans with (``artisg eval scene --compare blind``)."""
+    world = _scanned(graph.collision_world)
+    if world is graph.collision_world and not any(el.joint_state > 0 for el in graph.elements.values()):
+        return graph
+    out = copy.copy(graph)
+    out.elements = {k: el if el.joint_state == 0 else _closed(el) for k, el in graph.elements.items()}
+    out.collision_world = world
+    return out
+
+
+def _closed(el: ElementNode) -> ElementNode:
+    out = copy.copy(el)
+    out.joint_state = 0.0
+    return out
 
 
 # ------------------------------------------------------------------------------------------- the joint state
@@ -532,5 +560,6 @@ def record_joint_state(graph: SceneGraph, element_id: str, opening: float) -> fl
     return el.joint_state
 
 
-__all__ = ["OpenedPart", "OpenedParts", "scanned_grasp", "mark_boxes", "measured_opening", "opened_obstacles",
-           "opened_part", "opened_world", "record_joint_state", "swing_conflicts", "with_opened_parts"]
+__all__ = ["OpenedPart", "OpenedParts", "as_scanned", "scanned_grasp", "mark_boxes", "measured_opening",
+           "opened_obstacles", "opened_part", "opened_world", "record_joint_state", "swing_conflicts",
+           "with_opened_parts"]

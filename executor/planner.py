@@ -28,6 +28,7 @@ from executor.errors import CollisionError, IKFailed, PlanningError, SceneCollis
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, PlanningModel, check_track
 from executor.joint_trajectory import JointTrajectory
 from executor.obstacles import ObstacleBox, obstacle_boxes
+from executor.opened_parts import with_opened_parts
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
@@ -652,7 +653,9 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     """Plan the Panda's motion to open the element ``target`` names.
 
     Args:
-        graph: the embedded scene-graph memory (world frame, z up, floor at z = 0).
+        graph: the embedded scene-graph memory (world frame, z up, floor at z = 0). The parts its elements'
+            joint states say stand open (the target's own excepted) are planned round where they stand
+            (executor.opened_parts.with_opened_parts); the graph itself is not changed.
         target: natural-language target, e.g. "microwave", "open the fridge", "the left cabinet door".
         method: "memory" (the demonstrated path), "static" (the static-inference articulation) or "pull".
         q_start: the arm's current joints [rad] (7,), at rest; the plan starts there. None (a simulated
@@ -667,7 +670,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         travel_m: how far the task asks the grasp point to travel [m] (generated paths only).
         span: plan only this part of the pull, (start, end) arc-length fractions of the whole (the part one
             stance of a multi-stance opening takes: executor.stances); not (0, 1): no shorter-opening fallback.
-        extra_boxes: obstacles beyond the graph's (world frame): a door already opened by an earlier stance.
+        extra_boxes: obstacles beyond the graph's (world frame): a door already opened by an earlier stance. The
+            parts the memory's joint states say stand open need none: plan_open applies them itself (above).
         stow_boxes: None, or end with a "stow" move back to the start pose (before the base drives on),
             kept clear of the graph's boxes, ``extra_boxes`` and these (the door as this plan leaves it);
             where that move collides, the plan ends at the retreat as usual.
@@ -708,13 +712,20 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     retrieval = resolve_element(graph, target, method=method, encoder=encoder, element_id=element_id)
     el = graph.elements[retrieval.element_id]
     lap("retrieve")
+    # What the memory's joint states say stands open, the target's own part excepted (its plan starts where its
+    # demonstration did): every check below plans on a copy whose collision world has those parts cut out where
+    # they were scanned and marked where they stand, with their boxes among the obstacles (executor.opened_parts).
+    # Nothing open: the graph itself. A graph already opened so (with_opened_parts' copy) is not opened twice.
+    graph, opened = with_opened_parts(graph, exclude=(el.id,))
+    if opened.parts:
+        lap("opened")
 
     # A demonstration whose tail was lost is carried on along its articulation to the range (path_repair); if
     # the completed path is out of reach, the demonstrated one as kept is tried last.
     pull_full, art, opening, pull_kept, added = full_pull(graph, el, method, cfg, travel_m)
     # Pinch a handle, or hook closed fingers into a recessed pull (a flush element on a sliding part).
     grasp = choose_grasp(el.points, graph.objects[el.parent_id].points, pull_full[0], art)
-    boxes = obstacle_boxes(graph) + list(extra_boxes)
+    boxes = obstacle_boxes(graph) + opened.boxes + list(extra_boxes)
     pm = planner.pm
     scene = planner.scene(graph, cfg)
     if scene is not None:

@@ -13,7 +13,9 @@ it (the demonstrated path's pose there) and pulls the rest. The second stance's 
 where the first leaves it (``door_leaf_box``): its arm keeps clear of the open leaf, its base of the rest
 of the swing. The drive between the stances is a straight line in x, y and yaw; it is checked before
 anything moves: the column's footprint and the stowed arm stay clear of the furniture and the open door
-(``drive_clearance``). The second stance may stand where the first did (a regrasp without driving).
+(``drive_clearance``). The second stance may stand where the first did (a regrasp without driving). What the
+memory's joint states say stands open besides the target (executor.opened_parts) both stances plan round
+(plan_open applies it) and the drive is checked against (the open parts' boxes and the opened collision world).
 
 Executing (``execute_stances``), the second stance does not start against an arm that may still move: after
 the drive the arm is held until it is at rest (executor.execute.hold_until_rest, bounded by REST_TIMEOUT_S of
@@ -45,6 +47,7 @@ from executor.errors import CollisionError, IKFailed, PlanningError, Unreachable
 from executor.control import JointImpedanceController
 from executor.execute import ExecutionReport, ReflexLimits, execute, hold_until_rest
 from executor.obstacles import ObstacleBox, obstacle_boxes
+from executor.opened_parts import with_opened_parts
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
 from executor.planner import (APPROACH_CLEARANCE_M, BASE_SCENE_CLEARANCE_M, LAST_RESORT_FRACTIONS, SCENE_CLEARANCE_M,
                               OpenPlan, Planner, PlannerConfig, door_extent, full_pull, plan_open, resolve_element)
@@ -253,7 +256,7 @@ def _two_stances(graph: SceneGraph, target: str, method: str, seed: int, cfg: Pl
                  travel_m: float | None, splits: tuple[float, ...], pull: np.ndarray, art, kwargs: dict
                  ) -> StancePlan | None:
     """The first split (module doc) whose two stances both plan and whose drive is clear; None if none."""
-    boxes = obstacle_boxes(graph)
+    seen, boxes = _seen(graph, element_id)
     for split in splits:
         first_part = path_span(pull, 0.0, split)
         leaf = door_leaf_box(graph, element_id, first_part[-1], art.axis_point, art.axis_direction)
@@ -267,13 +270,21 @@ def _two_stances(graph: SceneGraph, target: str, method: str, seed: int, cfg: Pl
         except FAILURES:
             continue
         clearance, _ = drive_clearance(boxes + [leaf], first.T_world_base, second.T_world_base,
-                                       first.trajectory.q[-1], kwargs["planner"], graph, cfg)
+                                       first.trajectory.q[-1], kwargs["planner"], seen, cfg)
         if clearance < 0:
             continue
         replan = partial(_replan_second, graph, target, method, seed + 1, cfg, element_id, travel_m, float(split),
-                         leaf, boxes, rest)
+                         leaf, rest)
         return StancePlan((first, second), float(split), float(clearance), replan)
     return None
+
+
+def _seen(graph: SceneGraph, element_id: str) -> tuple[SceneGraph, list[ObstacleBox]]:
+    """The graph as plan_open sees it for `element_id` (executor.opened_parts.with_opened_parts: what else stands
+    open cut out of the collision world and marked where it stands; the graph itself where nothing does) and its
+    obstacle boxes with the open parts', for the drive between two stances (plan_open applies the same itself)."""
+    seen, opened = with_opened_parts(graph, exclude=(element_id,))
+    return seen, obstacle_boxes(graph) + opened.boxes
 
 
 def same_base(T_a: np.ndarray, T_b: np.ndarray) -> bool:
@@ -284,7 +295,7 @@ def same_base(T_a: np.ndarray, T_b: np.ndarray) -> bool:
 
 
 def _replan_second(graph: SceneGraph, target: str, method: str, seed: int, cfg: PlannerConfig, element_id: str,
-                   travel_m: float | None, split: float, leaf: ObstacleBox, boxes: list[ObstacleBox], kwargs: dict,
+                   travel_m: float | None, split: float, leaf: ObstacleBox, kwargs: dict,
                    k: int, q_measured: np.ndarray, T_world_base: np.ndarray) -> OpenPlan:
     """StancePlan.replan of a two-stance plan: the second stance as _two_stances planned it, from q_measured.
     Where its base is not T_world_base, the drive there (the arm as measured) must be clear."""
@@ -294,8 +305,9 @@ def _replan_second(graph: SceneGraph, target: str, method: str, seed: int, cfg: 
                        travel_m=travel_m, span=(split, 1.0), extra_boxes=[leaf], q_start=np.asarray(q_measured),
                        **kwargs)
     if not same_base(second.T_world_base, T_world_base):
+        seen, boxes = _seen(graph, element_id)
         clearance, what = drive_clearance(boxes + [leaf], T_world_base, second.T_world_base, q_measured,
-                                          kwargs.get("planner"), graph, cfg)
+                                          kwargs.get("planner"), seen, cfg)
         if clearance < 0:
             raise PlanningError(f"the second stance re-planned from the measured arm stands elsewhere, and the "
                                 f"drive there is not clear ({clearance:.3f} m: {what})")

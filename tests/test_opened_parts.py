@@ -17,7 +17,8 @@ from artisg.errors import InputError
 from artisg.features import HashingEncoder, embed_graph
 from artisg.memory import Articulation, CollisionWorld, ElementNode, ObjectNode, SceneGraph, VoxelState
 from executor.execute import ExecutionReport
-from executor.opened_parts import (measured_opening, opened_obstacles, opened_part, record_joint_state,
+from executor import opened_parts
+from executor.opened_parts import (as_scanned, measured_opening, opened_obstacles, opened_part, record_joint_state,
                                    swing_conflicts, with_opened_parts)
 from executor.placement import BASE_RADIUS_M
 from executor.planner import Planner, plan_open
@@ -242,6 +243,12 @@ def test_the_opened_world_is_made_once_per_room_state():
     copy_, parts = with_opened_parts(g)
     assert copy_.collision_world is first and g.collision_world is not first and copy_.elements is g.elements
     assert opened_obstacles(copy_).world is first  # opened from the scanned world, not cut twice
+    assert with_opened_parts(copy_)[0].collision_world is first  # plan_open given with_opened_parts' copy
+    assert with_opened_parts(copy_, exclude=("cabinet_1/handle_0",))[0].collision_world is g.collision_world
+    blind = as_scanned(copy_)
+    assert blind.collision_world is g.collision_world and blind.elements["cabinet_1/handle_0"].joint_state == 0
+    assert g.elements["cabinet_1/handle_0"].joint_state == 1.7 and blind.elements["cabinet_0/handle_0"] is \
+        g.elements["cabinet_0/handle_0"]
     g.elements["cabinet_0/handle_0"].joint_state = 0.5
     second = opened_obstacles(g).world
     assert second is not first and len(opened_obstacles(g).parts) == 2
@@ -250,6 +257,7 @@ def test_the_opened_world_is_made_once_per_room_state():
     g.elements["cabinet_1/handle_0"].joint_state = 0.0
     assert opened_obstacles(g).world is g.collision_world
     assert opened_obstacles(copy_).world is g.collision_world
+    assert with_opened_parts(g)[0] is g and as_scanned(g) is g  # nothing open: the graph itself, no copy
 
 
 # ------------------------------------------------------------------------------------------------- planning
@@ -270,20 +278,37 @@ def planner():
     return Planner()
 
 
-def test_a_door_left_open_beside_the_target(planner):
+def _count_opened_worlds(monkeypatch) -> list:
+    """Count the opened worlds made from here on (executor.opened_parts.opened_world's calls)."""
+    made: list = []
+    real = opened_parts.opened_world
+
+    def counted(world, parts):
+        made.append(world)
+        return real(world, parts)
+    monkeypatch.setattr(opened_parts, "opened_world", counted)
+    return made
+
+
+def test_a_door_left_open_beside_the_target(planner, monkeypatch):
     """Failure class 'a door left open beside the target': cabinet_1's door stands 1.7 rad open over the floor in
     front of cabinet_0. Planned from the memory as scanned (today's code: the memory knows no joint state), the
     arm opening cabinet_0 runs 5-6 cm into the open leaf; planned with what stands open (the collision world cut
-    and marked, the leaf as a box), it keeps clear of it."""
+    and marked, the leaf as a box), it keeps clear of it. Given the graph already opened so (with_opened_parts' copy,
+    as callers made it before plan_open did it itself), plan_open opens nothing again; given the memory as
+    scanned (nothing open) it builds no opened world at all."""
     g = two_cabinets(gap_m=0.2, open_rad=1.7)
     g.collision_world = world_for(g)
+    made = _count_opened_worlds(monkeypatch)
     leaf = opened_obstacles(g).boxes
-    blind = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    assert len(made) == 1
+    blind = plan_open(as_scanned(g), "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    assert len(made) == 1
     links, _ = _leaf_clearance(planner, blind, leaf)
     assert links < -0.02, f"the scenario must put the blind plan into the open door (clearance {links:.3f} m)"
     aware_graph, opened = with_opened_parts(g, exclude=("cabinet_0/handle_0",))
-    aware = plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner,
-                      extra_boxes=opened.boxes)
+    aware = plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    assert len(made) == 1  # the copy's world is opened_obstacles' own: opened from its scanned world, from the cache
     links, base = _leaf_clearance(planner, aware, leaf)
     assert links >= 0.0 and base >= 0.0, (links, base)
     assert aware.clearance_m and min(aware.clearance_m.values()) >= 0.0  # against the opened world too
@@ -304,11 +329,10 @@ def test_a_door_left_open_in_front_of_the_target_fails_planning_saying_so(planne
     embed_graph(g, HashingEncoder())
     g.elements["cabinet_1/handle_0"].joint_state = 1.57
     leaf = opened_obstacles(g).boxes
-    blind = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
+    blind = plan_open(as_scanned(g), "cabinet", element_id="cabinet_0/handle_0", planner=planner)
     assert _leaf_clearance(planner, blind, leaf)[0] < -0.02
-    aware_graph, opened = with_opened_parts(g, exclude=("cabinet_0/handle_0",))
     with pytest.raises(CollisionError, match="opened:cabinet_1/handle_0"):
-        plan_open(aware_graph, "cabinet", element_id="cabinet_0/handle_0", planner=planner, extra_boxes=opened.boxes)
+        plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
 
 
 def chest(n_drawers: int, open_drawers: tuple[int, ...], pulled_m: float = 0.33) -> SceneGraph:
@@ -339,25 +363,48 @@ def test_a_drawer_left_open_below_the_target(planner):
     g = chest(3, open_drawers=(1,))
     g.collision_world = world_for(g)
     drawer = opened_obstacles(g).boxes
-    blind = plan_open(g, "drawer", element_id="drawer_0/handle_2", planner=planner)
+    blind = plan_open(as_scanned(g), "drawer", element_id="drawer_0/handle_2", planner=planner)
     assert _leaf_clearance(planner, blind, drawer)[0] < -0.02
-    aware_graph, opened = with_opened_parts(g, exclude=("drawer_0/handle_2",))
     try:
-        aware = plan_open(aware_graph, "drawer", element_id="drawer_0/handle_2", planner=planner,
-                          extra_boxes=opened.boxes)
+        aware = plan_open(g, "drawer", element_id="drawer_0/handle_2", planner=planner)
     except (CollisionError, IKFailed, Unreachable) as exc:
         assert "pregrasp" in str(exc) or "approach" in str(exc) or isinstance(exc, Unreachable), exc
     else:
         assert min(_leaf_clearance(planner, aware, drawer)) >= 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="plan_open does not read the memory's joint states yet (executor.opened_parts "
-                                       "is to be wired into it): remove this mark when it does")
 def test_plan_open_itself_keeps_clear_of_a_door_left_open(planner):
+    """plan_open reads the memory's joint states itself: given the memory as it is, cabinet_1's door standing open
+    (the blind plan runs into it: test_a_door_left_open_beside_the_target), it plans clear of the leaf."""
     g = two_cabinets(gap_m=0.2, open_rad=1.7)
     g.collision_world = world_for(g)
     plan = plan_open(g, "cabinet", element_id="cabinet_0/handle_0", planner=planner)
     assert _leaf_clearance(planner, plan, opened_obstacles(g).boxes)[0] >= 0.0
+    assert g.collision_world.state(np.array([[-0.3, -0.45, 0.5]]))[0] == VoxelState.FREE  # the memory unchanged
+
+
+def test_the_drive_between_two_stances_sees_a_door_left_open(planner):
+    """executor.stances checks the drive between two stances against what plan_open plans round: the open leaf's
+    boxes and the opened world. A drive past cabinet_1's door standing open over the floor, clear in the memory as
+    scanned, runs the stowed arm into the leaf: each of the two says so."""
+    from executor.obstacles import obstacle_boxes
+    from executor.stances import _seen, drive_clearance
+    from robots.panda import Q_HOME
+
+    g = two_cabinets(gap_m=0.2, open_rad=1.7)
+    g.collision_world = world_for(g)
+    seen, boxes = _seen(g, "cabinet_0/handle_0")
+    opened = opened_obstacles(g, exclude=("cabinet_0/handle_0",))
+    assert seen.collision_world is opened.world and seen.elements is g.elements
+    assert [b.object_id for b in boxes] == [b.object_id for b in obstacle_boxes(g) + opened.boxes]
+    start, end = np.eye(4), np.eye(4)
+    start[:3, 3], end[:3, 3] = [-1.0, -1.4, 0.0], [-1.0, 0.4, 0.0]
+    assert drive_clearance(obstacle_boxes(g), start, end, Q_HOME, planner, g)[0] > 0.0
+    assert drive_clearance(boxes, start, end, Q_HOME, planner, seen)[0] < 0.0
+    assert drive_clearance(obstacle_boxes(g), start, end, Q_HOME, planner, seen)[0] < 0.0  # the opened world
+    clearance, what = drive_clearance(boxes, start, end, Q_HOME, planner)  # the boxes
+    assert clearance < 0.0 and "opened:cabinet_1/handle_0" in what, what
+    assert _seen(as_scanned(g), "cabinet_0/handle_0")[0].collision_world is g.collision_world
 
 
 # ------------------------------------------------------------------------------------------------- the joint state
