@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -81,8 +83,6 @@ def test_a_run_that_moves_another_part_of_the_room_is_no_success():
     """The simulated lift column of a base placed in an open door's way shuts it without any reflex (kitchen seed
     2, blind: a cabinet door 1.589 -> 0.013 rad while the wall cabinet above opened 99 %): the step is scored by
     what else it moved, beyond 5 % of a joint's range."""
-    from types import SimpleNamespace
-
     from artisg.eval.scene_sequence import _disturbed
 
     joints = {"cabinet_1/door_hinge": SimpleNamespace(range=(0.0, 1.6)), "drawer_0/drawer_0_slide": SimpleNamespace(
@@ -158,11 +158,25 @@ def test_open_save_writes_the_joint_state_and_the_next_plan_sees_the_part_open(d
     assert doc["memory"]["saved"] == str(path) and doc["memory"]["joint_state"] == pytest.approx(state)
     assert all(e.joint_state == 0 for k, e in saved.elements.items() if k != "drawer_0/handle_0")
     np.testing.assert_array_equal(saved.collision_world.state_grid, g.collision_world.state_grid)  # as scanned
-    # The next open plans with the drawer standing 0.3 m out: in the world it plans against, not in the memory's.
+    # The next open is given the memory with the drawer standing 0.3 m out, as saved; plan_open plans round it (the
+    # world it plans against: executor.opened_parts.with_opened_parts, the target excepted), the memory's world
+    # stays as scanned. The recording shows the world the plan saw.
+    from artisg.cli.open_cmd import _as_planned
+    from executor.opened_parts import with_opened_parts
+
     assert exit_code([*base, "refrigerator"]) == 0
+    given = seen[-1]
+    assert given.elements["drawer_0/handle_0"].joint_state == pytest.approx(state)
     in_front = np.array([[-0.2, 0.6, 0.5], [-0.1, 0.4, 0.3]])
-    assert (seen[-1].collision_world.state(in_front) == VoxelState.OCCUPIED).all()
+    planned, opened = with_opened_parts(given, exclude=("refrigerator_0/handle_0",))
+    assert [p.element_id for p in opened.parts] == ["drawer_0/handle_0"]
+    assert (planned.collision_world.state(in_front) == VoxelState.OCCUPIED).all()
+    assert (given.collision_world.state(in_front) == VoxelState.FREE).all()
     assert (load_graph(path).collision_world.state(in_front) == VoxelState.FREE).all()
+    args = SimpleNamespace(target="refrigerator", method="memory")
+    assert _as_planned(given, args, "refrigerator_0/handle_0").collision_world is planned.collision_world
+    assert _as_planned(given, args, "drawer_0/handle_0") is given  # the target's own part: nothing else open
+    assert _as_planned(g, args, None) is g  # nothing open
 
 
 def test_open_save_needs_the_memory_file(tmp_path, capsys):

@@ -75,8 +75,10 @@ def _open(args) -> int:
     progress = not args.json
     if args.graph is None:
         graph = _memory_for(scene, obj, args, progress)
-    plan_graph = graph if args.graph is None else _with_open_parts(graph, args)
-    result = run_open(scene, plan_graph, args.target, method=args.method, seed=args.seed, progress=progress)
+    # The planner plans round what the memory's joint states say stands open (executor.opened_parts), the target
+    # excepted; the recording shows the world it planned against.
+    result = run_open(scene, graph, args.target, method=args.method, seed=args.seed, progress=progress)
+    plan_graph = _as_planned(graph, args, result.element_id)
     doc = result.as_dict()
     if args.save:
         doc["memory"] = save_joint_state(graph, result, args.graph)
@@ -97,21 +99,23 @@ def _open(args) -> int:
     return EXIT_OK if result.success else EXIT_TASK_FAILED
 
 
-def _with_open_parts(graph, args):
-    """The memory as the planner must see it: with what its joint states say stands open (executor.opened_parts:
-    the parts cut out of the collision world where they were scanned and marked where they stand), but the
-    target's own element (its plan starts where its demonstration did). The memory itself is not changed."""
+def _as_planned(graph, args, element_id):
+    """The memory as the planner saw it, for the recording: what its joint states say stands open cut out of the
+    collision world and marked where it stands (executor.opened_parts.with_opened_parts, as plan_open applies it:
+    the same world, from its cache), the target's element `element_id` excepted (None: planning failed before
+    the plan had one; the target is resolved here, if it can be). The memory itself is not changed."""
     from artisg.errors import ArtisgError
     from executor.opened_parts import with_opened_parts
     from executor.planner import resolve_element
 
     if not any(el.joint_state > 0 for el in graph.elements.values()):
         return graph
-    try:
-        target = (resolve_element(graph, args.target, method=args.method).element_id,)
-    except ArtisgError:  # the plan reports it
-        target = ()
-    return with_opened_parts(graph, exclude=target)[0]
+    if element_id is None:
+        try:
+            element_id = resolve_element(graph, args.target, method=args.method).element_id
+        except ArtisgError:  # the plan reported it
+            pass
+    return with_opened_parts(graph, exclude=() if element_id is None else (element_id,))[0]
 
 
 def save_joint_state(graph, result, path) -> dict:

@@ -144,7 +144,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
     """
     from artisg.eval.open_eval import MATCH_DISTANCE_M, run_open, task_opening
     from artisg.sim.scene import build_scene
-    from executor.opened_parts import measured_opening, record_joint_state, swing_conflicts, with_opened_parts
+    from executor.opened_parts import as_scanned, measured_opening, record_joint_state, swing_conflicts
     from robots.panda import load_pinocchio
 
     if mode not in MODES:
@@ -200,7 +200,11 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         step["swing_blocked_by"] = [[owner.get(n, n), round(t, 3)] for n, t in swing_conflicts(memory, node.id)]
         t1 = time.perf_counter()
         before = dict(sim_joints)
-        plan_graph, opened = (memory, None) if blind else with_opened_parts(memory, exclude=(node.id,))
+        # Aware, the planner plans round what the memory's joint states say stands open (executor.opened_parts, the
+        # target excepted); blind, it plans on the memory as scanned.
+        plan_graph = as_scanned(memory) if blind else memory
+        believed = sum(el.joint_state > 0 and el.articulation is not None for el in memory.elements.values()
+                       if el.id != node.id)
         try:
             r = run_open(scene, plan_graph, obj.label, method=METHOD, seed=case.seed, intended_element=el_truth,
                          opening_target=task_opening(node, joint), element_id=node.id, scene_joints=sim_joints)
@@ -226,7 +230,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
         node_of[eid] = node.id
         step["timings_s"]["step"] = round(time.perf_counter() - t1, 2)
         out["steps"].append(step)
-        belief = mode if blind else f"{len(opened.parts)} open in the memory"
+        belief = mode if blind else f"{believed} open in the memory"
         why = "" if step["success"] else ": " + str(step["reason"])[:300]
         _say(f"{where}: {k + 1}/{len(order)} {eid}: {'success' if step['success'] else 'FAILED'} "
              f"({100 * (step['opening_fraction'] or 0):.0f} %, measured {step['joint_state']}, {belief}){why}", log)
