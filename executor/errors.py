@@ -53,7 +53,8 @@ class Unreachable(PlanningError):
     """No candidate base placement reaches the whole tip path.
 
     Attributes:
-        best_pos_err_m: the smallest worst-pose position error any candidate achieved [m].
+        best_pos_err_m: the smallest worst-pose position error any candidate achieved [m] (a candidate's
+            coarse IK stops at the first pose it misses: that pose's error).
         best_rot_err_rad: its worst-pose orientation error [rad].
         n_candidates: how many base poses were tried with IK.
     """

@@ -284,7 +284,7 @@ class DiffIK:
 
     def track(self, q_start: np.ndarray, T_base_tcp: np.ndarray, q_posture: np.ndarray | None = None, *,
               first_iterations: int = FIRST_POSE_ITERATIONS, iterations: int = ITERATIONS_PER_POSE,
-              key_poses: tuple[int, ...] = ()) -> IKTrack:
+              key_poses: tuple[int, ...] = (), stop_beyond: tuple[float, float] | None = None) -> IKTrack:
         """Solve poses (M, 4, 4) in the base frame in order, each warm-started from the previous solution.
 
         The first pose gets up to ``first_iterations`` QP steps from ``q_start`` (7,), the
@@ -292,7 +292,10 @@ class DiffIK:
         which get ``first_iterations`` to converge fully; a pose still beyond POS_TOL_M / ROT_TOL_RAD
         after its ``iterations`` gets the rest of ``first_iterations``. ``q_posture`` (M, 7), e.g. a coarse IK of the same path,
         is the posture target per pose (it picks the redundant DoF); else the constructor's.
-        Never raises on a large error: see ``IKTrack`` and ``check_track``.
+        Never raises on a large error: see ``IKTrack`` and ``check_track``. ``stop_beyond`` (pos [m], rot [rad]):
+        stop at the first pose still beyond these after its whole budget, and give every later pose its
+        configuration and errors (such a track fails ``check_track`` at those tolerances whatever follows, and a
+        pose out of reach would cost the rest of the path a full budget each).
         """
         self.configuration.update(self.pm.full_q(q_start))
         M = len(T_base_tcp)
@@ -307,6 +310,9 @@ class DiffIK:
             if not full and (pe[k] > POS_TOL_M or re[k] > ROT_TOL_RAD):  # a harder step: the full budget
                 pe[k], re[k] = self._solve(T_base_tcp[k], first_iterations - iterations)
             q[k] = self.configuration.q[self.pm.arm_qpos]
+            if stop_beyond is not None and (pe[k] > stop_beyond[0] or re[k] > stop_beyond[1]):
+                q[k + 1:], pe[k + 1:], re[k + 1:] = q[k], pe[k], re[k]
+                break
         return IKTrack(q, pe, re, self.steps)
 
 
@@ -314,5 +320,6 @@ def check_track(track: IKTrack, stage: str, pos_tol_m: float = POS_TOL_M, rot_to
     """Raise IKFailed for the worst pose of ``track`` if any pose is beyond the tolerances."""
     bad = (track.pos_err_m > pos_tol_m) | (track.rot_err_rad > rot_tol_rad)
     if np.any(bad):
-        k = int(np.argmax(track.pos_err_m / pos_tol_m + track.rot_err_rad / rot_tol_rad))
+        score = np.where(bad, track.pos_err_m / pos_tol_m + track.rot_err_rad / rot_tol_rad, -np.inf)
+        k = int(np.argmax(score))  # the worst of the poses beyond a tolerance (the first of equals)
         raise IKFailed(stage, k, float(track.pos_err_m[k]), float(track.rot_err_rad[k]), pos_tol_m, rot_tol_rad)

@@ -222,11 +222,14 @@ def swept_base(xy: np.ndarray, yaws_rad: np.ndarray, height_m: float, sweep) -> 
 
 
 def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray, *,
-              first_iterations: int = COARSE_FIRST_ITERATIONS, iterations: int = COARSE_ITERATIONS):
+              first_iterations: int = COARSE_FIRST_ITERATIONS, iterations: int = COARSE_ITERATIONS,
+              stop_beyond: tuple[float, float] | None = None):
     """Damped-least-squares IK along poses (M, 4, 4) in the base frame, warm-started pose to pose.
 
     Joints stay LIMIT_EPS_RAD inside the Franka limits (clipped); within LIMIT_BAND_RAD of a
-    limit a null-space push moves them away. Returns (q (M, 7), pos_err_m (M,), rot_err_rad (M,)).
+    limit a null-space push moves them away. ``stop_beyond`` (pos [m], rot [rad]): stop at the first pose
+    still beyond these after its iterations; every later pose gets its configuration and errors (the path is
+    missed whatever follows). Returns (q (M, 7), pos_err_m (M,), rot_err_rad (M,)).
     """
     import pinocchio as pin
 
@@ -267,6 +270,9 @@ def coarse_ik(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, q0: np.ndarray,
         pe[k] = np.sqrt(err[:3] @ err[:3])  # log6's translation part: the position error up to O(angle)
         re[k] = np.sqrt(err[3:] @ err[3:])
         qs[k] = q[:7]
+        if stop_beyond is not None and (pe[k] > stop_beyond[0] or re[k] > stop_beyond[1]):
+            qs[k + 1:], pe[k + 1:], re[k + 1:] = qs[k], pe[k], re[k]
+            break
     return qs, pe, re
 
 
@@ -276,11 +282,13 @@ def coarse_ik_seeded(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, seeds: t
     missed (a pose beyond COARSE_TOL_FACTOR x the tolerances [m], [rad]).
 
     Returns (reached, q (M, 7), pos_err_m (M,), rot_err_rad (M,)): the first reach, else the try with the
-    smallest worst-pose error (position over pos_tol_m plus rotation over rot_tol_rad).
+    smallest worst-pose error (position over pos_tol_m plus rotation over rot_tol_rad); a try stops at the
+    first pose it misses (coarse_ik's stop_beyond), so its worst-pose error is that pose's.
     """
     best = None
+    stop = (COARSE_TOL_FACTOR * pos_tol_m, COARSE_TOL_FACTOR * rot_tol_rad)
     for q0 in seeds:
-        q, pe, re = coarse_ik(pin_model, T_base_tcp, q0)
+        q, pe, re = coarse_ik(pin_model, T_base_tcp, q0, stop_beyond=stop)
         if np.all(pe <= COARSE_TOL_FACTOR * pos_tol_m) and np.all(re <= COARSE_TOL_FACTOR * rot_tol_rad):
             return True, q, pe, re
         err = pe.max() / pos_tol_m + re.max() / rot_tol_rad

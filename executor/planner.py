@@ -362,7 +362,8 @@ def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.
     for attempt in range(IK_RESTARTS + 1):
         q0 = q_seed if attempt == 0 else np.clip(q_seed + rng.normal(0.0, RESTART_NOISE_RAD, 7),
                                                  FRANKA_LIMITS.q_min + 0.05, FRANKA_LIMITS.q_max - 0.05)
-        track = ik.track(q0, T_base_tcp, q_ref, key_poses=tuple(sl.stop - 1 for _, sl in segments))
+        track = ik.track(q0, T_base_tcp, q_ref, key_poses=tuple(sl.stop - 1 for _, sl in segments),
+                         stop_beyond=(cfg.pos_tol_m, cfg.rot_tol_rad))
         try:
             for name, sl in segments:
                 check_track(IKTrack(track.q[sl], track.pos_err_m[sl], track.rot_err_rad[sl], 0), name,

@@ -152,6 +152,29 @@ def test_a_pose_the_few_tracking_steps_miss_gets_the_full_budget(pm):
     assert track.steps > 2 * ITERATIONS_PER_POSE
 
 
+def test_a_track_stops_at_a_pose_out_of_reach_and_fails_there(pm):
+    """A pose 2 m off in the middle of a path: with stop_beyond the track ends there (every later pose given its
+    configuration and error, fewer QP steps), and check_track names that pose whichever way it was tracked."""
+    from executor.errors import IKFailed
+    from executor.ik import POS_TOL_M, ROT_TOL_RAD, DiffIK, check_track
+
+    pm.set_obstacles([])
+    T0 = pinocchio_model().tcp_pose(Q_HOME)
+    poses = np.repeat(T0[None], 8, axis=0)
+    poses[:, 0, 3] += np.linspace(0.0, 0.07, 8)  # 1 cm apart: within reach of each other
+    poses[4, :3, 3] += [2.0, 0.0, 0.0]  # out of every reach
+    whole = DiffIK(pm, Q_HOME, collision=False).track(Q_HOME, poses)
+    cut = DiffIK(pm, Q_HOME, collision=False).track(Q_HOME, poses, stop_beyond=(POS_TOL_M, ROT_TOL_RAD))
+    assert np.all(whole.pos_err_m[5:] < whole.pos_err_m[4] - 0.5)  # tracked on: the arm heads back to the path
+    assert cut.pos_err_m[4] > 1.0 and np.all(cut.pos_err_m[5:] == cut.pos_err_m[4])
+    assert np.array_equal(cut.q[5:], np.repeat(cut.q[4][None], 3, axis=0))
+    assert np.allclose(cut.q[:5], whole.q[:5]) and cut.steps < whole.steps
+    for track in (whole, cut):
+        with pytest.raises(IKFailed) as e:
+            check_track(track, "pull")
+        assert e.value.index == 4 and e.value.pos_err_m > 1.0
+
+
 def test_planning_model_sees_a_box_around_a_link(pm):
     box = ObstacleBox("probe", np.eye(4), np.full(3, 0.05))
     box.T_world_box[:3, 3] = pinocchio_model().tcp_pose(Q_HOME)[:3, 3] - [0.25, 0.0, 0.0]  # on the wrist
