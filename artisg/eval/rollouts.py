@@ -64,11 +64,12 @@ class RolloutCase:
     @property
     def group(self) -> str:
         """The kind, with knob-opened cabinets apart ("cabinet_knob")."""
-        return _group(self.kind, self.element_label)
+        return group(self.kind, self.element_label)
 
 
-def _openers(scene) -> list:
-    """Elements that open a door, drawer or lid (not knobs turning in place, not buttons)."""
+def openers(scene) -> list[tuple]:
+    """(object, element) of the scene's elements that open a door, drawer or lid (not a knob turning in place,
+    not a button), in scene order: the rollouts' cases and the scene sequences' steps."""
     out = []
     for obj in scene.truth.objects:
         joints = {j.name: j for j in obj.joints}
@@ -84,7 +85,8 @@ def _openers(scene) -> list:
     return out
 
 
-def _group(kind: str, label: str) -> str:
+def group(kind: str, label: str) -> str:
+    """The kind of a case or step as the figures group it: cabinets opened by a knob apart ("cabinet_knob")."""
     return "cabinet_knob" if kind == "cabinet" and label == "knob" else kind
 
 
@@ -113,25 +115,25 @@ def rollout_cases(n: int, seed: int = 0) -> list[RolloutCase]:
     searched = 0  # scene seeds of the block searched so far
     i = 0
     while len(cases) < n:
-        group = order[i % len(order)]
+        kind_group = order[i % len(order)]
         tries = 0
-        while not [c for c in pool.get(group, []) if c[:3] not in used]:
+        while not [c for c in pool.get(kind_group, []) if c[:3] not in used]:
             if tries == MAX_SEED_TRIES:
-                raise InputError(f"no {group} case in {MAX_SEED_TRIES} more scene seeds")
+                raise InputError(f"no {kind_group} case in {MAX_SEED_TRIES} more scene seeds")
             if searched == SCENE_SEEDS_PER_SET:
                 raise InputError(f"case set {seed} ran out of scene seeds: {n} cases need more than its "
-                                 f"{first}..{last} hold (no {group} case left); ask for fewer")
+                                 f"{first}..{last} hold (no {kind_group} case left); ask for fewer")
             scene_seed = first + (start + searched) % SCENE_SEEDS_PER_SET
             family = SCENE_FAMILIES[scene_seed % len(SCENE_FAMILIES)]
-            for obj, e in _openers(build_scene(family, seed=scene_seed)):
-                pool.setdefault(_group(obj.kind, e.label), []).append((family, scene_seed, e.id, obj.kind, e.label,
+            for obj, e in openers(build_scene(family, seed=scene_seed)):
+                pool.setdefault(group(obj.kind, e.label), []).append((family, scene_seed, e.id, obj.kind, e.label,
                                                                         obj.label))
             searched += 1
             tries += 1
-        options = [c for c in pool[group] if c[:3] not in used]
+        options = [c for c in pool[kind_group] if c[:3] not in used]
         family, sseed, eid, kind, label, obj_label = options[int(rng.integers(len(options)))]
         used.add((family, sseed, eid))
-        cases.append(RolloutCase(len(cases), family, sseed, eid, kind, label, obj_label, DECEPTIVE.get(group)))
+        cases.append(RolloutCase(len(cases), family, sseed, eid, kind, label, obj_label, DECEPTIVE.get(kind_group)))
         i += 1
     return cases
 

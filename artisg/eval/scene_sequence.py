@@ -34,7 +34,7 @@ from typing import Sequence
 import numpy as np
 
 from artisg.errors import ArtisgError, InputError
-from artisg.eval.rollouts import SCENE_SEEDS_PER_SET, TURN_IN_PLACE_M, scene_seed_block, wilson_interval
+from artisg.eval.rollouts import SCENE_SEEDS_PER_SET, group, openers, scene_seed_block, wilson_interval
 from artisg.progress import progress as progress_bar
 
 DEFAULT_FAMILIES = ("kitchen", "pantry")
@@ -59,29 +59,6 @@ class SequenceCase:
     family: str
     seed: int
     order: tuple[str, ...]
-
-
-def openers(scene) -> list[tuple]:
-    """(object, element) of the scene's elements that open a door, drawer or lid (as the rollouts' cases: not a
-    knob turning in place, not a button), in scene order."""
-    out = []
-    for obj in scene.truth.objects:
-        joints = {j.name: j for j in obj.joints}
-        for e in obj.elements:
-            j = joints.get(e.joint)
-            if j is None:
-                continue
-            if j.type == "revolute":
-                r = np.asarray(e.grasp_point_world) - j.point_world
-                if np.linalg.norm(r - j.direction_world * (r @ j.direction_world)) < TURN_IN_PLACE_M:
-                    continue
-            out.append((obj, e))
-    return out
-
-
-def group(kind: str, label: str) -> str:
-    """The kind of a step as the rollouts group it: cabinets opened by a knob apart ("cabinet_knob")."""
-    return "cabinet_knob" if kind == "cabinet" and label == "knob" else kind
 
 
 def sequence_cases(n_scenes: int, families: Sequence[str] = DEFAULT_FAMILIES, seed: int = 0) -> list[SequenceCase]:
