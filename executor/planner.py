@@ -765,8 +765,10 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         part, part_openings = _moving_part(graph, el, art, tip, segments) if scene is not None else (None, None)
         lap("retarget")
         track = None
+        tried_bases: list[np.ndarray] = []  # base poses the fine IK tried on this path: not tried again
         # The fallback grid is searched when the default one has no base in reach, or none the fine IK (with
-        # collisions) follows the path from.
+        # collisions) follows the path from; a base of both grids that failed on the first is not tried again (the
+        # same coarse seed, the same fine IK).
         for grid in (cfg.grid,) + (() if cfg.fallback_grid is None else (cfg.fallback_grid,)):
             try:
                 bases = ranked_bases(T_world_tcp, boxes, pin_model, grid=grid, pos_tol_m=cfg.pos_tol_m,
@@ -782,6 +784,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                 if tried == MAX_BASES_TRIED:
                     break
                 T_world_base = placement.T_world_base
+                if any(np.allclose(T_world_base, T, atol=1e-9) for T in tried_bases):
+                    continue
                 T_base_world = np.linalg.inv(T_world_base)
                 pm.set_obstacles([b.in_frame(T_base_world) for b in boxes], floor_z_m=-float(T_world_base[2, 3]))
                 if scene is not None:
@@ -793,6 +797,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     failure = blocked
                     continue
                 tried += 1
+                tried_bases.append(T_world_base)
                 ik = DiffIK(pm, placement.q_seed, collision=cfg.collision,
                             extra_limits=() if scene is None else (SceneCollisionLimit(scene),))
                 T_base_tcp = T_base_world @ T_world_tcp
