@@ -27,7 +27,7 @@ from artisg.validation import check_number
 from executor.errors import CollisionError, IKFailed, PlanningError, SceneCollisionError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, PlanningModel, check_track
 from executor.joint_trajectory import JointTrajectory
-from executor.obstacles import ObstacleBox, obstacle_boxes
+from executor.obstacles import ObstacleBox, box_from_points, obstacle_boxes
 from executor.opened_parts import with_opened_parts
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
@@ -37,7 +37,7 @@ from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKO
                                pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.moving_part import MovingPart, moving_part
-from executor.scene_collision import ARM_LINKS, HAND_BODIES, SceneCollision, bodies_for
+from executor.scene_collision import ARM_LINKS, FINGER_BODIES, HAND_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -536,6 +536,21 @@ def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_m
     return out
 
 
+def _check_stow(scene: SceneCollision, part: MovingPart, el: ElementNode, stow: TimedSegment, opening: float) -> None:
+    """SceneCollisionError where the stow (the open hand folding back from the retreat) comes into the target's
+    moving part, or its handle, where the pull left them (``opening`` [rad or m]): the part is cut out of the
+    scanned scene the stow is otherwise checked against. The hand and fingers count (a stow swept a finger pad
+    into the handle of a cabinet door it had pulled 40 % open: 370 N)."""
+    handle = MovingPart(box_from_points(el.id, el.points), part.articulation)
+    bodies = ARM_LINKS + HAND_BODIES + FINGER_BODIES
+    q = stow.q[scene.path_samples(stow.q, bodies)]
+    for moving in (part, handle):
+        hit = scene.part_clearance(q, np.full(len(q), opening), moving, bodies)
+        if hit.clearance_m < SCENE_CLEARANCE_M:
+            raise SceneCollisionError("stow", hit.clearance_m, hit.body, _part_hit(hit, moving, opening),
+                                      point_world=hit.point_world)
+
+
 def _scene_clear(scene: SceneCollision | None, seg: TimedSegment, stage: str) -> bool:
     return scene is None or scene.path_clearance(seg.q, bodies_for(stage)).clearance_m >= SCENE_CLEARANCE_M
 
@@ -853,6 +868,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                          floor_z_m=-float(T_world_base[2, 3]))
         try:
             stow, _ = _approach(pm, pin_model, ik, retreat.q[-1], q_start, True, cfg, scene, graph, stage="stow")
+            if part is not None:
+                _check_stow(scene, part, graph.elements[el.id], stow, float(part_openings[-1]))
             parts.append(("stow", stow, (w_open, w_open)))
         except CollisionError:  # the opened door stands in the way: the arm stays where the retreat left it
             pass

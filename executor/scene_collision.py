@@ -41,6 +41,7 @@ from executor.arm_spheres import ArmSpheres, panda_spheres
 
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
 HAND_BODIES = ("panda_hand",)
+FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
 BASE_BODIES = ("panda_link0", "panda_link1")
 # The hand is checked against the scene in these moves only (module docstring).
 HAND_CHECKED_STAGES = ("approach", "stow")

@@ -126,6 +126,39 @@ def test_a_fast_move_is_sampled_finely_enough():
     assert np.linalg.norm(np.diff(c, axis=0), axis=2).max() <= SAMPLE_TRAVEL_M + one_step
 
 
+def test_a_stow_through_the_pulled_handle_is_refused():
+    """The stow (the open hand folding back after the retreat) is checked against the target's moving part and its
+    handle where the pull left them, which are cut out of the scanned scene (a fresh sequence's cabinet door, pulled
+    40 % open by a first stance: the stow swept a finger pad into its handle, 370 N). A handle the hand passes
+    through refuses it, naming the stow; the same handle 0.4 m aside does not."""
+    from artisg.memory import Articulation, ElementNode
+    from executor.moving_part import moving_part
+    from executor.planner import _check_stow
+    from executor.timing import TimedSegment
+
+    planner = Planner()
+    scene = planner.scene(_with_world(lone_drawer()))
+    scene.set_base(np.eye(4))
+    # A stow sweeping the hand through the TCP of Q_HOME (the base at the world origin).
+    t = np.linspace(0.0, 1.0, 1001)[:, None]
+    q = Q_HOME + (t - 0.5) * np.array([0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    stow = TimedSegment(q, np.zeros_like(q), np.zeros_like(q))
+    tcp = planner.pin.tcp_pose(Q_HOME)
+    for offset_m, refused in ((0.0, True), (0.4, False)):
+        bar = tcp[:3, 3] + [0.0, 0.0, offset_m] + np.linspace(-0.05, 0.05, 20)[:, None] * [0.0, 1.0, 0.0]
+        art = Articulation("revolute", bar.mean(0) + [0.0, -0.5, 0.0], [0.0, 0.0, 1.0], range=1.5)
+        T_grasp = np.eye(4)
+        T_grasp[:3, 3] = bar.mean(0)
+        T_grasp[:3, :3] = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # approach along +x
+        part = moving_part(art, T_grasp, (-0.3, 0.3))
+        el = ElementNode("cabinet_0/handle_0", "handle", "cabinet_0", points=bar, articulation=art)
+        if refused:
+            with pytest.raises(SceneCollisionError, match="stow"):
+                _check_stow(scene, part, el, stow, 0.0)
+        else:
+            _check_stow(scene, part, el, stow, 0.0)
+
+
 def test_scene_collision_reads_the_memory_only():
     import executor.scene_collision as sc
     import executor.scene_limit as sl
