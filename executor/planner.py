@@ -538,9 +538,9 @@ def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_m
 
 def _check_stow(scene: SceneCollision, part: MovingPart, el: ElementNode, stow: TimedSegment, opening: float) -> None:
     """SceneCollisionError where the stow (the open hand folding back from the retreat) comes into the target's
-    moving part, or its handle, where the pull left them (``opening`` [rad or m]): the part is cut out of the
-    scanned scene the stow is otherwise checked against. The hand and fingers count (a stow swept a finger pad
-    into the handle of a cabinet door it had pulled 40 % open: 370 N)."""
+    moving part, or its handle, where the pull left them (``opening`` [rad or m]): the scanned scene the stow is
+    otherwise checked against holds them closed. The hand and fingers count (a stow swept a finger pad into the
+    handle of a cabinet door it had pulled 40 % open: 370 N)."""
     handle = MovingPart(box_from_points(el.id, el.points), part.articulation)
     bodies = ARM_LINKS + HAND_BODIES + FINGER_BODIES
     q = stow.q[scene.path_samples(stow.q, bodies)]

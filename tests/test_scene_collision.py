@@ -128,7 +128,7 @@ def test_a_fast_move_is_sampled_finely_enough():
 
 def test_a_stow_through_the_pulled_handle_is_refused():
     """The stow (the open hand folding back after the retreat) is checked against the target's moving part and its
-    handle where the pull left them, which are cut out of the scanned scene (a fresh sequence's cabinet door, pulled
+    handle where the pull left them, which the scanned scene holds closed (a fresh sequence's cabinet door, pulled
     40 % open by a first stance: the stow swept a finger pad into its handle, 370 N). A handle the hand passes
     through refuses it, naming the stow; the same handle 0.4 m aside does not."""
     from artisg.memory import Articulation, ElementNode
