@@ -32,7 +32,7 @@ from executor.opened_parts import with_opened_parts
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
-from executor.retarget import (PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
+from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
                                choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pose_matrix,
                                pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
@@ -377,8 +377,11 @@ def _solve_ik(ik: DiffIK, q_ref: np.ndarray, q_seed: np.ndarray, T_base_tcp: np.
 def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision | None = None,
                 graph: SceneGraph | None = None) -> tuple[np.ndarray | None, CollisionError | None]:
     """The first start configuration (7,) [rad] whose links clear the planning model's boxes (set for the
-    base in question) and whose links and hand clear the scanned scene (``scene``, its base set), and None;
-    or None and the CollisionError of the last one tried."""
+    base in question) and whose links, hand and fingers (open: the arm rests so before the approach) clear the
+    scanned scene (``scene``, its base set), and None; or None and the CollisionError of the last one tried. The
+    fingers count here though the moves do not check them (executor.scene_collision): at rest they are nowhere
+    near the target's front, and a fresh scene sequence's robot started with a finger pad in a drawer (239 N at
+    the first period)."""
     err = None
     for q in start_poses:
         clearance, link, obstacle = pm.clearance(q[None])
@@ -386,7 +389,7 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision |
             err = CollisionError("start", clearance, (link, obstacle))
             continue
         if scene is not None:
-            hit = scene.clearance(q[None], ARM_LINKS + HAND_BODIES)
+            hit = scene.clearance(q[None], ARM_LINKS + HAND_BODIES + FINGER_BODIES, finger_width_m=GRIPPER_OPEN_M)
             if hit.clearance_m < SCENE_CLEARANCE_M:
                 err = SceneCollisionError("start", hit.clearance_m, hit.body, hit.describe(graph),
                                           point_world=hit.point_world)

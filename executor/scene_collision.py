@@ -12,7 +12,8 @@ Which bodies are checked where (``bodies_for``):
   target (in the pre-grasp, grasp, pull, release and retreat it is at the handle). Not the fingers: their
   spheres are small, and in the approach they swing past the target's front (a rollout's
   approach ended with a finger's sphere 2 mm into the drawer it was about to open; they reach 1.4 cm past
-  the fingers);
+  the fingers). The start pose (planner.clear_start) and a stowed arm driven between two stances are checked
+  with the open fingers too: at rest they are nowhere near the target;
 - link0 and link1 stand on the base and only turn about its axis: placement keeps the base body, a column
   round them, clear (``base_clearance``).
 

@@ -126,6 +126,33 @@ def test_a_fast_move_is_sampled_finely_enough():
     assert np.linalg.norm(np.diff(c, axis=0), axis=2).max() <= SAMPLE_TRAVEL_M + one_step
 
 
+def test_a_start_pose_with_a_finger_in_the_scene_is_refused():
+    """The start check takes the open fingers too (a fresh sequence's robot started with a finger pad in a drawer,
+    239 N at the first period): a 6 cm block round a fingertip of the rest pose refuses it, naming the
+    finger; the same block 0.3 m lower does not."""
+    from executor.planner import clear_start
+    from executor.retarget import GRIPPER_OPEN_M
+    from executor.scene_collision import FINGER_BODIES, HAND_BODIES
+
+    planner = Planner()
+    probe = planner.scene(_with_world(lone_drawer()))
+    probe.set_base(np.eye(4))
+    tips = probe.centres_world(Q_HOME[None], FINGER_BODIES, finger_width_m=GRIPPER_OPEN_M)[0]
+    hand = probe.centres_world(Q_HOME[None], HAND_BODIES)[0]
+    tip = tips[np.argmax(np.min(np.linalg.norm(tips[:, None] - hand[None], axis=2), axis=1))]  # the fingertip
+    for drop_m, refused in ((0.0, True), (0.3, False)):
+        c = tip - [0.0, 0.0, drop_m]
+        scene = planner.scene(_with_world(lone_drawer(), (c - 0.03, c + 0.03)))
+        scene.set_base(np.eye(4))
+        planner.pm.set_obstacles([])
+        q, err = clear_start(planner.pm, (Q_HOME,), scene)
+        if refused:
+            assert q is None and isinstance(err, SceneCollisionError) and "finger" in err.pair[0], err
+            assert scene.clearance(Q_HOME[None], ARM_LINKS + HAND_BODIES).clearance_m >= 0.0  # the finger's alone
+        else:
+            assert err is None and np.array_equal(q, Q_HOME)
+
+
 def test_a_stow_through_the_pulled_handle_is_refused():
     """The stow (the open hand folding back after the retreat) is checked against the target's moving part and its
     handle where the pull left them, which the scanned scene holds closed (a fresh sequence's cabinet door, pulled
