@@ -396,18 +396,23 @@ def swing_conflicts(graph: SceneGraph, element_id: str, opening: float | None = 
 # ------------------------------------------------------------------------------------------- the world
 
 def mark_boxes(world: CollisionWorld, states: np.ndarray, boxes) -> None:
-    """Set the voxels of `states` (the world's grid shape, uint8, written in place) whose centres lie in any of
-    the upright boxes (world frame) OCCUPIED."""
+    """Set every voxel of `states` (the world's grid shape, uint8, written in place) that a box touches (upright
+    boxes, world frame) OCCUPIED, so that the marked voxels hold the whole box: a voxel touches the box where its
+    centre lies in the box grown, along each box axis u, by half the voxel's extent along u (v/2 |u|_1). Marking
+    only the voxels whose centres lie in the box left the marked surface up to half a voxel inside it, and the
+    IK, which keeps the links off the marked surface, let a link 4 mm into an open drawer's box, which the
+    approach's check against the box then refused."""
     shape = np.array(world.shape)
     for b in boxes:
-        corners = _corners(b.T_world_box[:3, 3], b.T_world_box[:3, :3], -b.half_extents_m, b.half_extents_m)
+        R = b.T_world_box[:3, :3]
+        half = b.half_extents_m + 0.5 * world.voxel_size_m * np.abs(R).sum(axis=0)
+        corners = _corners(b.T_world_box[:3, 3], R, -half, half)
         i0 = np.clip(np.floor((corners.min(0) - world.origin_m) / world.voxel_size_m).astype(int), 0, shape)
         i1 = np.clip(np.ceil((corners.max(0) - world.origin_m) / world.voxel_size_m).astype(int) + 1, 0, shape)
         if np.any(i1 <= i0):
             continue
         ijk = np.stack(np.meshgrid(*[np.arange(i0[k], i1[k]) for k in range(3)], indexing="ij"), -1).reshape(-1, 3)
-        inside = _in_box(world.voxel_centres(ijk), b.T_world_box[:3, 3], b.T_world_box[:3, :3], -b.half_extents_m,
-                         b.half_extents_m)
+        inside = _in_box(world.voxel_centres(ijk), b.T_world_box[:3, 3], R, -half, half)
         hit = ijk[inside]
         states[hit[:, 0], hit[:, 1], hit[:, 2]] = VoxelState.OCCUPIED
 

@@ -221,7 +221,9 @@ def test_the_opened_world_frees_the_closed_leaf_and_fills_the_open_one():
     opened = opened_obstacles(g)
     w0, w1 = g.collision_world, opened.world
     y1 = -0.5
-    closed_face = np.array([[0.01, y, z] for y in np.arange(y1 - 0.55, y1 - 0.05, 0.04)
+    # The closed leaf's face, but for the strip by the hinge where the open leaf's box (8 cm deep, grown by its
+    # margin and a voxel's touch) stands on it.
+    closed_face = np.array([[0.01, y, z] for y in np.arange(y1 - 0.55, y1 - 0.12, 0.04)
                             for z in np.arange(0.1, 0.85, 0.05)])
     assert (w0.state(closed_face) == VoxelState.OCCUPIED).all()
     assert (w1.state(closed_face) == VoxelState.FREE).all()
@@ -233,6 +235,29 @@ def test_the_opened_world_frees_the_closed_leaf_and_fills_the_open_one():
     assert (w1.distance(leaf_now) < 0).all()
     behind = np.array([[0.25, y1 - 0.3, 0.45]])  # the cabinet's inside: no scan saw it, it stays an obstacle
     assert w1.state(behind)[0] == VoxelState.OCCUPIED
+
+
+def test_the_marked_voxels_hold_the_whole_open_part():
+    """Every point of an open part's boxes lies in a marked (occupied) voxel, and the world's distance is <= 0
+    there, for a door turned 30 deg (boxes yawed to the grid): the IK, which keeps the links off the marked
+    surface, then keeps them off the boxes too. A point a voxel and a half outside a box's face is not marked."""
+    g = two_cabinets(open_rad=math.radians(30))
+    g.collision_world = world_for(g)
+    opened = opened_obstacles(g)
+    rng = np.random.default_rng(3)
+    v = g.collision_world.voxel_size_m
+    for b in opened.boxes:
+        local = rng.uniform(-1.0, 1.0, (400, 3)) * b.half_extents_m
+        local[:200] = np.sign(local[:200]) * b.half_extents_m  # on the corners and faces too
+        points = local @ b.T_world_box[:3, :3].T + b.T_world_box[:3, 3]
+        assert (opened.world.state(points) == VoxelState.OCCUPIED).all(), b
+        assert (opened.world.distance(points) <= 1e-9).all(), b
+    b = max(opened.boxes, key=lambda b: float(np.prod(b.half_extents_m)))
+    centre_face = b.T_world_box[:3, 3] + b.T_world_box[:3, :3] @ np.array([0.0, b.half_extents_m[1] + 1.5 * v, 0.0])
+    if opened.world.state(centre_face[None])[0] == VoxelState.OCCUPIED:  # something else stands there
+        assert g.collision_world.state(centre_face[None])[0] == VoxelState.OCCUPIED
+    else:
+        assert opened.world.state(centre_face[None])[0] != VoxelState.OCCUPIED
 
 
 def test_the_opened_world_is_made_once_per_room_state():
