@@ -396,16 +396,17 @@ def swing_conflicts(graph: SceneGraph, element_id: str, opening: float | None = 
 # ------------------------------------------------------------------------------------------- the world
 
 def mark_boxes(world: CollisionWorld, states: np.ndarray, boxes) -> None:
-    """Set every voxel of `states` (the world's grid shape, uint8, written in place) that a box touches (upright
-    boxes, world frame) OCCUPIED, so that the marked voxels hold the whole box: a voxel touches the box where its
-    centre lies in the box grown, along each box axis u, by half the voxel's extent along u (v/2 |u|_1). Marking
-    only the voxels whose centres lie in the box left the marked surface up to half a voxel inside it, and the
-    IK, which keeps the links off the marked surface, let a link 4 mm into an open drawer's box, which the
-    approach's check against the box then refused."""
+    """Set the voxels of `states` (the world's grid shape, uint8, written in place) within a voxel of a box (upright
+    boxes, world frame) OCCUPIED: those whose centres lie in the box grown, along each box axis u, by the voxel's
+    extent along u (v |u|_1). The marked voxels then hold the box with half a voxel to spare, which the scene's
+    checks need: they take a surface to lie at its voxels' centres (executor.scene_collision.surface_distance),
+    so a body may reach half a voxel into marked voxels and still count as clear. Marking only the voxels whose
+    centres lie in the box let the IK leave link 5 4.1 mm into an open drawer's box, which the approach's check
+    against the box then refused (a development sequence)."""
     shape = np.array(world.shape)
     for b in boxes:
         R = b.T_world_box[:3, :3]
-        half = b.half_extents_m + 0.5 * world.voxel_size_m * np.abs(R).sum(axis=0)
+        half = b.half_extents_m + world.voxel_size_m * np.abs(R).sum(axis=0)
         corners = _corners(b.T_world_box[:3, 3], R, -half, half)
         i0 = np.clip(np.floor((corners.min(0) - world.origin_m) / world.voxel_size_m).astype(int), 0, shape)
         i1 = np.clip(np.ceil((corners.max(0) - world.origin_m) / world.voxel_size_m).astype(int) + 1, 0, shape)

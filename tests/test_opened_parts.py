@@ -238,9 +238,12 @@ def test_the_opened_world_frees_the_closed_leaf_and_fills_the_open_one():
 
 
 def test_the_marked_voxels_hold_the_whole_open_part():
-    """Every point of an open part's boxes lies in a marked (occupied) voxel, and the world's distance is <= 0
-    there, for a door turned 30 deg (boxes yawed to the grid): the IK, which keeps the links off the marked
-    surface, then keeps them off the boxes too. A point a voxel and a half outside a box's face is not marked."""
+    """Every point of an open part's boxes lies in a marked (occupied) voxel, half a voxel inside the measured
+    surface (the world's distance + half a voxel is <= 0 there), for a door turned 30 deg (boxes yawed to the
+    grid): the IK and the checks, which keep the links off the measured surface, then keep them off the boxes
+    too. A point three voxels outside a box's face is not marked."""
+    from executor.scene_collision import surface_distance
+
     g = two_cabinets(open_rad=math.radians(30))
     g.collision_world = world_for(g)
     opened = opened_obstacles(g)
@@ -251,9 +254,9 @@ def test_the_marked_voxels_hold_the_whole_open_part():
         local[:200] = np.sign(local[:200]) * b.half_extents_m  # on the corners and faces too
         points = local @ b.T_world_box[:3, :3].T + b.T_world_box[:3, 3]
         assert (opened.world.state(points) == VoxelState.OCCUPIED).all(), b
-        assert (opened.world.distance(points) <= 1e-9).all(), b
+        assert (surface_distance(opened.world, points) <= 1e-9).all(), b
     b = max(opened.boxes, key=lambda b: float(np.prod(b.half_extents_m)))
-    centre_face = b.T_world_box[:3, 3] + b.T_world_box[:3, :3] @ np.array([0.0, b.half_extents_m[1] + 1.5 * v, 0.0])
+    centre_face = b.T_world_box[:3, 3] + b.T_world_box[:3, :3] @ np.array([0.0, b.half_extents_m[1] + 3.0 * v, 0.0])
     if opened.world.state(centre_face[None])[0] == VoxelState.OCCUPIED:  # something else stands there
         assert g.collision_world.state(centre_face[None])[0] == VoxelState.OCCUPIED
     else:
