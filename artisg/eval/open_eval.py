@@ -25,10 +25,10 @@ from artisg.sim.sim_scene import SimScene
 
 SUCCESS_FRACTION = 0.8
 TARGET_FRACTION_OF_RANGE = 0.7  # target opening when the graph holds no demonstrated range
-MATCH_DISTANCE_M = 0.15
+MATCH_DISTANCE_M = 0.15  # a graph element farther than this from every true element is matched to none
 # A push this strong (half the reflex's thresholds) makes the probe note the simulator's contacts [Nm], [N].
 CONTACT_SNAPSHOT_TORQUE_NM = 15.0
-CONTACT_SNAPSHOT_FORCE_N = 15.0  # a graph element farther than this from every true element is matched to none
+CONTACT_SNAPSHOT_FORCE_N = 15.0
 
 
 @dataclass
