@@ -289,7 +289,7 @@ def coarse_ik_seeded(pin_model: PandaPinocchio, T_base_tcp: np.ndarray, seeds: t
     stop = (COARSE_TOL_FACTOR * pos_tol_m, COARSE_TOL_FACTOR * rot_tol_rad)
     for q0 in seeds:
         q, pe, re = coarse_ik(pin_model, T_base_tcp, q0, stop_beyond=stop)
-        if np.all(pe <= COARSE_TOL_FACTOR * pos_tol_m) and np.all(re <= COARSE_TOL_FACTOR * rot_tol_rad):
+        if np.all(pe <= stop[0]) and np.all(re <= stop[1]):
             return True, q, pe, re
         err = pe.max() / pos_tol_m + re.max() / rot_tol_rad
         if best is None or err < best[0]:

@@ -64,11 +64,10 @@ class SceneCollisionLimit(mink.Limit):
         if not near:
             return mink.Constraint()
         # The near bodies' hull points in one query, then each body's nearest point and the field's gradient there.
-        dist = surface_distance(sc.world, np.concatenate(pts))
-        ends = np.cumsum([len(p) for p in pts])
-        nearest = [int(np.argmin(seg)) for seg in np.split(dist, ends[:-1])]
+        per_body = np.split(surface_distance(sc.world, np.concatenate(pts)), np.cumsum([len(p) for p in pts])[:-1])
+        nearest = [int(np.argmin(d)) for d in per_body]
         grads = sc.world.gradient(np.array([p[j] for p, j in zip(pts, nearest)])) @ R  # world -> base frame
-        for body, p_base, j, d, g in zip(near, pts_base, nearest, np.split(dist, ends[:-1]), grads):
+        for body, p_base, j, d, g in zip(near, pts_base, nearest, per_body, grads):
             if d[j] >= SCENE_DETECTION_DISTANCE_M:
                 continue
             n = float(np.linalg.norm(g))
