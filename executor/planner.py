@@ -32,12 +32,12 @@ from executor.opened_parts import with_opened_parts
 from executor.path_repair import extend_to_range, opening_along, repair_bumps, repair_glitches
 from executor.pinocchio_check import PinocchioCheck, check_ik_solution
 from executor.placement import WIDE_GRID, Placement, PlacementGrid, posture_reference, ranked_bases
-from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath, build_tip_path,
-                               choose_grasp, demonstrated_pull, hook_pull, path_from_articulation, path_span, pose_matrix,
-                               pull_path, truncate_path)
+from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_M, RETREAT_BACKOFF_M, TipPath,
+                               build_tip_path, choose_grasp, demonstrated_pull, hook_pull, path_from_articulation,
+                               path_span, pose_matrix, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.moving_part import MovingPart, moving_part
-from executor.scene_collision import ARM_LINKS, FINGER_BODIES, HAND_BODIES, SceneCollision, bodies_for
+from executor.scene_collision import ARM_LINKS, REST_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -389,7 +389,7 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision |
             err = CollisionError("start", clearance, (link, obstacle))
             continue
         if scene is not None:
-            hit = scene.clearance(q[None], ARM_LINKS + HAND_BODIES + FINGER_BODIES, finger_width_m=GRIPPER_OPEN_M)
+            hit = scene.clearance(q[None], REST_BODIES, finger_width_m=GRIPPER_OPEN_M)
             if hit.clearance_m < SCENE_CLEARANCE_M:
                 err = SceneCollisionError("start", hit.clearance_m, hit.body, hit.describe(graph),
                                           point_world=hit.point_world)
@@ -545,10 +545,9 @@ def _check_stow(scene: SceneCollision, part: MovingPart, el: ElementNode, stow: 
     otherwise checked against holds them closed. The hand and fingers count (a stow swept a finger pad into the
     handle of a cabinet door it had pulled 40 % open: 370 N)."""
     handle = MovingPart(box_from_points(el.id, el.points), part.articulation)
-    bodies = ARM_LINKS + HAND_BODIES + FINGER_BODIES
-    q = stow.q[scene.path_samples(stow.q, bodies)]
+    q = stow.q[scene.path_samples(stow.q, REST_BODIES)]
     for moving in (part, handle):
-        hit = scene.part_clearance(q, np.full(len(q), opening), moving, bodies)
+        hit = scene.part_clearance(q, np.full(len(q), opening), moving, REST_BODIES)
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError("stow", hit.clearance_m, hit.body, _part_hit(hit, moving, opening),
                                       point_world=hit.point_world)

@@ -43,6 +43,8 @@ from executor.arm_spheres import ArmSpheres, panda_spheres
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
 HAND_BODIES = ("panda_hand",)
 FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
+# An arm at rest (a start pose, the arm stowed for a drive, the stow folding it back) is checked whole, fingers open.
+REST_BODIES = ARM_LINKS + HAND_BODIES + FINGER_BODIES
 BASE_BODIES = ("panda_link0", "panda_link1")
 # The hand is checked against the scene in these moves only (module docstring).
 HAND_CHECKED_STAGES = ("approach", "stow")

@@ -51,7 +51,7 @@ from executor.opened_parts import with_opened_parts
 from executor.placement import BASE_CLEARANCE_M, BASE_RADIUS_M
 from executor.planner import (APPROACH_CLEARANCE_M, BASE_SCENE_CLEARANCE_M, LAST_RESORT_FRACTIONS, SCENE_CLEARANCE_M,
                               OpenPlan, Planner, PlannerConfig, door_extent, full_pull, plan_open, resolve_element)
-from executor.scene_collision import ARM_LINKS, FINGER_BODIES, HAND_BODIES
+from executor.scene_collision import REST_BODIES
 from executor.retarget import GRIPPER_OPEN_M, path_span
 from executor.robot_interface import MobileBase, RobotInterface, drive_pose, yaw_change_rad
 from executor.sweep import DOOR_EDGE_MARGIN_M
@@ -200,7 +200,7 @@ def drive_clearance(boxes: list[ObstacleBox], T_world_from: np.ndarray, T_world_
             best, what = float(d - APPROACH_CLEARANCE_M), f"stowed arm {link} vs {obstacle}"
         if scene is not None:
             scene.set_base(T)
-            hit = scene.clearance(np.asarray(q_stowed, float)[None], ARM_LINKS + HAND_BODIES + FINGER_BODIES,
+            hit = scene.clearance(np.asarray(q_stowed, float)[None], REST_BODIES,
                                   finger_width_m=GRIPPER_OPEN_M)  # as planner.clear_start checks a start pose
             if hit.clearance_m - SCENE_CLEARANCE_M < best:
                 best, what = hit.clearance_m - SCENE_CLEARANCE_M, f"stowed arm: {hit.describe(graph)}"
