@@ -54,8 +54,8 @@ class OpenResult:
             (executor.planner.OpenPlan.clearance_m; a second stance's moves as "stance2/<move>"); empty
             without a collision world.
         contacts: where a contact reflex stopped the run, the simulator's contacts of the robot with the scene at the
-            last strong push (OpeningProbe), else when it had stopped, "robot geom -> scene geom (scene body)" (read on the simulator's side, for the report; the
-            executor never sees them); else empty.
+            last strong push (OpeningProbe), else when it had stopped, "robot geom -> scene geom (scene body)" (read
+            on the simulator's side, for the report; the executor never sees them); else empty.
     """
 
     success: bool
