@@ -24,6 +24,7 @@ from artisg.errors import GraphError, InputError
 from artisg.features import TextEncoder
 from artisg.memory import Articulation, ElementNode, ObjectNode, SceneGraph
 from artisg.validation import check_number
+from executor.bar_grip import GRIP_ROLLS_RAD, rolled_pull, rolls_in_grip
 from executor.errors import CollisionError, IKFailed, PlanningError, SceneCollisionError, TargetNotFound, Unreachable
 from executor.ik import POS_TOL_M, ROT_TOL_RAD, SELF_CLEARANCE_M, DiffIK, IKTrack, PlanningModel, check_track
 from executor.joint_trajectory import JointTrajectory
@@ -37,7 +38,7 @@ from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_
                                path_span, pose_matrix, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.moving_part import MovingPart, moving_part
-from executor.scene_collision import ARM_LINKS, REST_BODIES, SceneCollision, bodies_for
+from executor.scene_collision import ARM_LINKS, HAND_BODIES, REST_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -184,6 +185,8 @@ class OpenPlan:
         placement: the base search's figures.
         retrieval: the retrieval's figures.
         timings_s: planning compute per stage [s]: retrieve, retarget, place, ik, check, timing, validate, total.
+        grip_roll_rad: how far the pull lets a bar handle turn between the pads [rad] (executor.bar_grip): 0 where
+            the hand keeps the demonstrated orientation.
     """
 
     target: str
@@ -206,6 +209,7 @@ class OpenPlan:
     retrieval: Retrieval
     timings_s: dict
     clearance_m: dict = field(default_factory=dict)
+    grip_roll_rad: float = 0.0
 
 
 class Planner:
@@ -487,12 +491,19 @@ def _moving_part(graph: SceneGraph, el: ElementNode, art, tip: TipPath, segments
     return part, openings
 
 
+def part_bodies(grip_roll_rad: float) -> tuple[str, ...]:
+    """The bodies checked against the target's moving part: the arm's links, and the hand where the pull lets the
+    bar turn between the pads (executor.bar_grip: its rolled edge comes towards the leaf); never the fingers that
+    hold the handle."""
+    return ARM_LINKS + HAND_BODIES if grip_roll_rad > 0 else ARM_LINKS
+
+
 def _check_part(scene: SceneCollision, part: MovingPart, q_path: np.ndarray, openings: np.ndarray, segments,
-                graph: SceneGraph) -> None:
-    """SceneCollisionError where a link of the IK path (pull and retreat) comes into the moving part at its
-    opening there."""
+                graph: SceneGraph, bodies: tuple[str, ...] = ARM_LINKS) -> None:
+    """SceneCollisionError where one of `bodies` on the IK path (pull and retreat) comes into the moving part at
+    its opening there."""
     for stage, sl in segments[1:]:
-        hit = scene.part_clearance(q_path[sl], openings[sl], part)
+        hit = scene.part_clearance(q_path[sl], openings[sl], part, bodies)
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError(stage, hit.clearance_m, hit.body, _part_hit(hit, part, openings[sl][hit.index]),
                                       point_world=hit.point_world)
@@ -506,10 +517,12 @@ def _part_hit(hit, part: MovingPart, opening: float) -> str:
 
 
 def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_model: PandaPinocchio,
-                           T_world_base: np.ndarray, graph: SceneGraph, clearance_m: dict) -> dict[str, float]:
-    """The grasp, pull, release and retreat as timed, against the moving part: the pull's opening from the TCP's
-    turn (or travel) about the articulation since the grasp, the others' its ends. Returns each move's clearance,
-    the smaller of the scene's (clearance_m) and the part's; SceneCollisionError below SCENE_CLEARANCE_M."""
+                           T_world_base: np.ndarray, graph: SceneGraph, clearance_m: dict,
+                           bodies: tuple[str, ...] = ARM_LINKS) -> dict[str, float]:
+    """The grasp, pull, release and retreat as timed, against the moving part (`bodies` of the arm): the pull's
+    opening from the TCP's turn (or travel) about the articulation since the grasp, the others' its ends. Returns
+    each move's clearance, the smaller of the scene's (clearance_m) and the part's; SceneCollisionError below
+    SCENE_CLEARANCE_M."""
     art = part.articulation
     a = np.asarray(art.axis_direction, float)
     a = a / np.linalg.norm(a)
@@ -531,7 +544,7 @@ def _timed_part_clearances(scene: SceneCollision, part: MovingPart, parts, pin_m
             last = float(openings[-1])
         else:
             openings = np.full(len(q), 0.0 if name == "grasp" else last)
-        hit = scene.part_clearance(q, openings, part)
+        hit = scene.part_clearance(q, openings, part, bodies)
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError(name, hit.clearance_m, hit.body, _part_hit(hit, part, openings[hit.index]),
                                       point_world=hit.point_world)
@@ -754,6 +767,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         scene.set_base(T_world_base)
         return scene.clearance(q, ARM_LINKS).clearance_m >= -COARSE_SCENE_TOLERANCE_M
     failure: Unreachable | IKFailed | CollisionError | None = None
+    shown_failure = None  # the last failure with the demonstrated orientation
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
     if tuple(span) != (0.0, 1.0):  # one stance's part: no shorter-opening fallbacks
         paths = [(path_span(pull_full, float(span[0]), float(span[1])), 1.0, float(span[1]) - float(span[0]))]
@@ -761,14 +775,20 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         paths = [(pull_full, f, f) for f in cfg.opening_fractions]
         if added and kept_fallback:
             paths.append((pull_kept, 1.0, 1.0 - added / art.range))
-    attempts = [(path, f, of, r) for path, f, of in paths for r in retreats]
-    for path, truncate_fraction, fraction, retreat_m in attempts:
+    # A bar along its hinge may turn between the pads: where the demonstrated orientation is out of reach, the same
+    # path with the hand held while the door turns (executor.bar_grip), before a shorter opening.
+    rolls = (0.0,) + (GRIP_ROLLS_RAD if rolls_in_grip(el, art, grasp, pull_full[0]) else ())
+    attempts = [(path, f, of, roll, r) for path, f, of in paths for roll in rolls for r in retreats]
+    for path, truncate_fraction, fraction, roll, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
         # retreat first when only the retreat was (the hand under a drop-down door backs off towards the floor).
         if retreat_m != cfg.retreat_m and not (isinstance(failure, (IKFailed, CollisionError))
                                                and failure.stage == "retreat"):
             continue
         pull_tip = truncate_path(path, truncate_fraction)
+        grip_roll = 0.0
+        if roll > 0:
+            pull_tip, grip_roll = rolled_pull(pull_tip, art, roll)
         if grasp.mode == "hook":  # pushed along the articulation's line, not the tracked path
             pull_tip = hook_pull(pull_tip, art, spacing_m=cfg.spacing_m)
         tip = build_tip_path(pull_tip, pregrasp_m=cfg.pregrasp_m, retreat_m=retreat_m, spacing_m=cfg.spacing_m,
@@ -827,7 +847,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
                     _check_arm_clearance(pm, track.q, segments, tip, scene, graph)
                     if part is not None:
-                        _check_part(scene, part, track.q, part_openings, segments, graph)
+                        _check_part(scene, part, track.q, part_openings, segments, graph, part_bodies(grip_roll))
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
                     # the arm) is as much this base's failure as an IK miss, and the next base may not have it.
                     t_pull = time.perf_counter()
@@ -844,8 +864,11 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                 break
         if track is not None:
             break
+        if roll == 0.0:
+            shown_failure = failure
     else:
-        raise failure
+        # What the demonstrated orientation last met: a rolled hand's miss says less about the scene than that.
+        raise shown_failure or failure
     opening = None if opening is None else opening * fraction
     q_path = track.q
 
@@ -877,7 +900,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             pass
     clearance_m = {} if scene is None else scene_clearances(scene, parts, graph)
     if part is not None:  # the timed moves against the part as it opens
-        clearance_m.update(_timed_part_clearances(scene, part, parts, pin_model, T_world_base, graph, clearance_m))
+        clearance_m.update(_timed_part_clearances(scene, part, parts, pin_model, T_world_base, graph, clearance_m,
+                                                  part_bodies(grip_roll)))
     traj = assemble(parts, T_world_base)
     lap("timing")
     timings["ik"] -= pull_timing_s  # the pull's and the approach's timing ran inside the base loop: count it as timing
@@ -888,4 +912,5 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     timings["total"] = time.perf_counter() - t_all
     return OpenPlan(target, el.id, el.parent_id, method, T_world_base, tip, art, opening, float(fraction), q_path,
                     traj, check,
-                    dev, pre_dev, float(clearance), validation, placement, retrieval, timings, clearance_m)
+                    dev, pre_dev, float(clearance), validation, placement, retrieval, timings, clearance_m,
+                    grip_roll)

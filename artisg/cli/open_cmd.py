@@ -222,6 +222,9 @@ def _print(result) -> None:
         split = result.plan.split
         print(f"stances         {r['stances']}: pulled {100 * split:.0f} % of the path, let go, drove the base, "
               f"took the door again")
+    if any(r["grip_roll_deg"]):
+        print(f"grip            the handle turned up to {max(r['grip_roll_deg']):.0f} deg between the fingers "
+              f"(a bar along its hinge; the hand held its grasp orientation)")
     t = r["timings_s"]
     if "plan" in t:
         print(f"planning        {t['plan']:.2f} s" + (f", execution {t['execute_wall']:.1f} s wall for "

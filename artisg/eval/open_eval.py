@@ -53,6 +53,8 @@ class OpenResult:
         clearance_m: per planned move, the smallest clearance of the arm to the memory's collision world [m]
             (executor.planner.OpenPlan.clearance_m; a second stance's moves as "stance2/<move>"); empty
             without a collision world.
+        grip_roll_deg: per stance, how far its pull lets a bar handle turn between the pads [deg]
+            (executor.bar_grip; 0: the demonstrated orientation).
         contacts: where a contact reflex stopped the run, the simulator's contacts of the robot with the scene at the
             last strong push (OpeningProbe), else when it had stopped, "robot geom -> scene geom (scene body)" (read
             on the simulator's side, for the report; the executor never sees them); else empty.
@@ -72,6 +74,7 @@ class OpenResult:
     real_time_factor: float = math.nan
     stances: int = 0
     clearance_m: dict = field(default_factory=dict)
+    grip_roll_deg: list = field(default_factory=list)
     contacts: list = field(default_factory=list)
     plan: object = field(default=None, repr=False, compare=False)  # the StancePlan (not in as_dict)
     report: object = field(default=None, repr=False, compare=False)  # the ExecutionReport (not in as_dict)
@@ -262,6 +265,7 @@ def run_open(scene: SimScene, graph: SceneGraph, target: str, *, method: str = "
     result.element_id = plan.first.element_id
     result.plan = plan
     result.stances = len(plan.stances)
+    result.grip_roll_deg = [round(math.degrees(p.grip_roll_rad), 1) for p in plan.stances]
     for k, stance in enumerate(plan.stances):
         prefix = "" if k == 0 else f"stance{k + 1}/"
         result.clearance_m.update({prefix + name: v for name, v in stance.clearance_m.items()})

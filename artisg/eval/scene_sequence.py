@@ -191,7 +191,7 @@ def run_sequence(case: SequenceCase, *, scan_frames: int = SCAN_FRAMES, demo_fps
             continue
         d = r.as_dict()
         step.update({key: d[key] for key in ("success", "reason", "opening", "opening_target", "opening_fraction",
-                                             "peak_force_n", "stances", "contacts")})
+                                             "peak_force_n", "stances", "grip_roll_deg", "contacts")})
         step["disturbed"] = _disturbed(joints, before, sim_joints, joint.name)
         if step["disturbed"] and step["success"]:
             step["success"] = False
