@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import mujoco
 import numpy as np
@@ -65,6 +65,19 @@ class ArmSpheres:
 
     def __len__(self) -> int:
         return len(self.radii_m)
+
+    @cached_property
+    def hull_slack_m(self) -> dict:
+        """Per covered body (by name), how far its hull points lie outside its spheres at most [m] (>= 0): a hull
+        point is never nearer a surface than its body's nearest sphere surface less this (the fit covers the
+        hulls to 0-3.2 mm)."""
+        out = {}
+        names = np.asarray(self.body_names)
+        for name, hull in self.hull_points_body_m.items():
+            mine = names == name
+            gap = np.linalg.norm(hull[:, None, :] - self.centres_body_m[mine][None], axis=2) - self.radii_m[mine]
+            out[name] = float(max(0.0, gap.min(axis=1).max(initial=0.0)))
+        return out
 
     def select(self, bodies) -> np.ndarray:
         """Indices (K,) of the spheres on the named bodies."""

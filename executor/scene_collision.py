@@ -72,6 +72,9 @@ BASE_BODY_BOTTOM_M = 0.1
 # Bodies whose spheres come this near the scene are measured by their hull points instead [m]: more than the
 # spheres' largest over-reach (5 cm), so that a body the spheres call clear by less is never nearer than they say.
 NARROW_PHASE_M = 0.05
+# Near (configuration, body) pairs whose hull points go into one distance query (_closest's pruned narrow phase):
+# a few, so that the pairs after them are dropped once one of them is found nearer than their bound.
+NARROW_BATCH = 4
 # The nearest object named in a hit is looked for within this of the point [m]; beyond, the hit is on a surface
 # no object node holds (a counter, a wall).
 NEAREST_OBJECT_M = 0.10
@@ -217,34 +220,51 @@ class SceneCollision:
         return self._closest(q_arm, bodies, None, lambda pts, k: part.distance(pts, openings[k]), floor_band=False,
                              gradient=False)
 
-    def _closest(self, q_arm, bodies, finger_width_m, distance, *, floor_band: bool, gradient: bool) -> SceneHit:
+    def _closest(self, q_arm, bodies, finger_width_m, distance, *, floor_band: bool, gradient: bool,
+                 prune: bool = True) -> SceneHit:
         idx = self.index(bodies)
         centres, used, which, pos, rot = self._centres(q_arm, bodies, finger_width_m)  # (K, S, 3)
         K, S = centres.shape[:2]
         r = self.spheres.radii_m[idx]
         k_of = np.repeat(np.arange(K), S)
-        d = distance(centres.reshape(-1, 3), k_of).reshape(K, S) - r
+        d_all = distance(centres.reshape(-1, 3), k_of).reshape(K, S) - r
+        d = d_all.copy()
         if floor_band:
             d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
         per_body = np.stack([d[:, which == b].min(axis=1) for b in range(len(used))], axis=1)  # (K, B)
         best = (np.inf, "", np.zeros(3), 0)
-        near = list(zip(*np.nonzero(per_body < NARROW_PHASE_M)))
-        if near:  # the narrow phase: every near (configuration, body)'s hull points in one query
-            names = [self.spheres.body_names[idx[which == b][0]] for _, b in near]
-            pts = [self.hull_points_world(n, pos[k, b], rot[k, b]) for (k, b), n in zip(near, names)]
-            ks = np.concatenate([np.full(len(p), k) for (k, _), p in zip(near, pts)])
-            flat = np.concatenate(pts)
-            dist = distance(flat, ks)
-            if floor_band:
-                dist[flat[:, 2] < FLOOR_BAND_M] = np.inf
-            start = 0
-            for (k, b), n, p in zip(near, names, pts):
-                seg = dist[start:start + len(p)]
-                j = int(np.argmin(seg))
-                per_body[k, b] = seg[j]
-                if seg[j] < best[0]:
-                    best = (float(seg[j]), n, p[j], int(k))
-                start += len(p)
+        near = np.argwhere(per_body < NARROW_PHASE_M)  # (N, 2) (configuration, body)
+        if len(near):
+            # The narrow phase: the near (configuration, body) pairs' hull points, nearest first by a lower bound
+            # of their hull points' distance (their body's nearest sphere surface, the floor band's spheres
+            # included, less how far the hull lies outside its spheres), NARROW_BATCH pairs per query; a pair
+            # whose bound is no nearer than the nearest hull point found cannot be the closest and is not
+            # queried (prune=False: every pair, the same answer).
+            names_b = [self.spheres.body_names[idx[which == b][0]] for b in range(len(used))]
+            slack = np.array([self.spheres.hull_slack_m.get(n, 0.0) for n in names_b])
+            lower = np.stack([d_all[:, which == b].min(axis=1) for b in range(len(used))], axis=1) - slack
+            near = near[np.argsort(lower[near[:, 0], near[:, 1]], kind="stable")] if prune else near
+            step = NARROW_BATCH if prune else len(near)
+            for start in range(0, len(near), step):
+                batch = near[start:start + step]
+                if prune:
+                    batch = batch[lower[batch[:, 0], batch[:, 1]] < best[0]]
+                    if not len(batch):
+                        break  # sorted: no later pair is nearer either
+                pts = [self.hull_points_world(names_b[b], pos[k, b], rot[k, b]) for k, b in batch]
+                ks = np.concatenate([np.full(len(p), k) for (k, _), p in zip(batch, pts)])
+                flat = np.concatenate(pts)
+                dist = distance(flat, ks)
+                if floor_band:
+                    dist[flat[:, 2] < FLOOR_BAND_M] = np.inf
+                at = 0
+                for (k, b), p in zip(batch, pts):
+                    seg = dist[at:at + len(p)]
+                    j = int(np.argmin(seg))
+                    per_body[k, b] = seg[j]
+                    if seg[j] < best[0]:
+                        best = (float(seg[j]), names_b[b], p[j], int(k))
+                    at += len(p)
         k, b = np.unravel_index(int(np.argmin(per_body)), per_body.shape)
         if best[0] <= per_body[k, b]:
             return SceneHit(*best)

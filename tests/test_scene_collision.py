@@ -35,6 +35,10 @@ TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
 # Distance of the arm's meshes to the true box that counts as clear [m]: the planner keeps the measured surface
 # (voxel centres, 1 cm voxels here) at >= 0 with spheres that over-reach; the meshes stay clear of the true box.
 CLEAR_M = 0.0
+PRUNE_SEED, PRUNE_TRIALS = 19, 12  # random straight joint paths about Q_HOME
+PRUNE_BASE_M = (-0.6, 0.1, 0.0)  # where the base stands for them (world = the chest's frame) [m]
+DEEP_M = 0.1  # a body this far inside the scene: its nearest point is one of many at the field's clipped depth
+MAX_HULL_SLACK_M = 0.005  # the spheres cover their hulls to within this (measured: 3.2 mm at most, link 4)
 CLEARANCE_TOL_M = 0.012  # the narrow phase's distance vs MuJoCo's mesh distance: half a voxel + hull sampling
 
 
@@ -124,6 +128,42 @@ def test_a_fast_move_is_sampled_finely_enough():
     c = scene.centres_world(q[pick])
     one_step = np.linalg.norm(np.diff(scene.centres_world(q), axis=0), axis=2).max()
     assert np.linalg.norm(np.diff(c, axis=0), axis=2).max() <= SAMPLE_TRAVEL_M + one_step
+
+
+def test_the_pruned_narrow_phase_finds_the_same_closest_point():
+    """The narrow phase measures only the near (configuration, body) pairs whose bound could beat the nearest point
+    found (SceneCollision._closest): the same clearance, body and sample as measuring every near pair, over paths
+    that graze the chest and the counter, with the floor band in play (the hand down by the floor)."""
+    from executor.scene_collision import REST_BODIES, surface_distance
+
+    scene = Planner().scene(_with_world(lone_drawer(), CHEST, COUNTER))
+    T_world_base = np.eye(4)
+    T_world_base[:3, 3] = PRUNE_BASE_M  # the hand ~0.5 m out reaches the chest's front at x = 0: grazes and hits
+    scene.set_base(T_world_base)
+    rng = np.random.default_rng(PRUNE_SEED)
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    for trial in range(PRUNE_TRIALS):
+        q0, q1 = Q_HOME + rng.normal(0.0, 0.6, 7), Q_HOME + rng.normal(0.0, 0.6, 7)
+        q = q0 + t * (q1 - q0)
+        for bodies in (ARM_LINKS, REST_BODIES):
+            hits = [scene._closest(q, bodies, 0.08, lambda pts, k: surface_distance(scene.world, pts), floor_band=True,
+                                   gradient=True, prune=prune) for prune in (True, False)]
+            assert hits[0].clearance_m == hits[1].clearance_m, (trial, hits)
+            if hits[1].clearance_m > -DEEP_M:  # deeper, the field's clipped depth ties many points
+                assert (hits[0].body, hits[0].index) == (hits[1].body, hits[1].index), (trial, hits)
+
+
+def test_every_hull_point_lies_within_its_slack_of_a_sphere():
+    """The bound the pruned narrow phase relies on (ArmSpheres.hull_slack_m)."""
+    from executor.arm_spheres import panda_spheres
+
+    spheres = panda_spheres()
+    names = np.asarray(spheres.body_names)
+    for body, hull in spheres.hull_points_body_m.items():
+        mine = names == body
+        gap = np.linalg.norm(hull[:, None] - spheres.centres_body_m[mine][None], axis=2) - spheres.radii_m[mine]
+        assert gap.min(axis=1).max() <= spheres.hull_slack_m[body] + 1e-12
+        assert spheres.hull_slack_m[body] <= MAX_HULL_SLACK_M
 
 
 def test_a_start_pose_with_a_finger_in_the_scene_is_refused():
