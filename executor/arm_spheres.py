@@ -68,9 +68,9 @@ class ArmSpheres:
 
     @cached_property
     def hull_slack_m(self) -> dict:
-        """Per covered body (by name), how far its hull points lie outside its spheres at most [m] (>= 0): a hull
-        point is never nearer a surface than its body's nearest sphere surface less this (the fit covers the
-        hulls to 0-3.2 mm)."""
+        """Per covered body (by name), how far its hull points lie outside its spheres at most [m] (>= 0): in true
+        distance a hull point is never nearer a surface than its body's nearest sphere surface less this (the fit
+        covers the hulls to 0-3.2 mm); an interpolated field needs a margin more (scene_collision)."""
         out = {}
         names = np.asarray(self.body_names)
         for name, hull in self.hull_points_body_m.items():

@@ -21,8 +21,9 @@ behind the pads. Rolled by phi about the bar, its edge comes y sin(phi) - z cos(
 stands off: within the bar's 4-5.5 cm standoff up to about 50 deg, within the 3 cm the planner's leaf model
 keeps (executor.moving_part, against which the rolled hand is checked) up to about 45 deg. Over the bar handles
 of two whole-scene development memories and three rollout cases that did not open whole, a roll of 30 deg
-planned the furthest opening for four, 40 deg for three (a fridge, a wall cabinet and a dishwasher; 45 deg
-for none): docs/executor_planning.md.
+planned the furthest opening for four (an oven, a wall cabinet, a flip box, a dishwasher), 40 deg for three (a
+fridge and two wall cabinets; 45 deg for none): docs/executor_planning.md. Rolls are tried only where the
+memory has a collision world (the moving part the hand is checked against is built from it).
 """
 
 from __future__ import annotations
@@ -38,12 +39,15 @@ from executor.retarget import Grasp
 
 # The rolls of the bar between the pads the planner tries, in turn, after the demonstrated orientation [rad].
 GRIP_ROLLS_RAD = (math.radians(30.0), math.radians(40.0))
-# The element's points form a bar: at least MIN_BAR_POINTS, its longest extent MIN_BAR_LENGTH_M and
-# BAR_ELONGATION times its second (rms extents; a capsule bar scanned from the front is 8-15 times).
+# The element's points form a bar: at least MIN_BAR_POINTS (fewer give no direction worth trusting; a scanned
+# handle has 300-1300), its longest extent MIN_BAR_LENGTH_M (the catalogue's bars are 0.16-0.6 m; a knob is
+# 4 cm) and BAR_ELONGATION times its second (rms extents; a capsule bar scanned from the front is 6-27 times).
 MIN_BAR_POINTS = 20
 MIN_BAR_LENGTH_M = 0.08
 BAR_ELONGATION = 3.0
-# The bar, and the demonstrated hand's bar direction (its tip y axis), lie along the hinge within this [rad].
+# The bar, and the demonstrated hand's bar direction (its tip y axis), lie along the hinge within this [rad]: the
+# development memories' are within 4 deg; 15 leaves room for a real scan's error (at 15 deg a 40 deg roll also
+# turns the bar about 10 deg across the pads).
 BAR_AXIS_TOL_RAD = math.radians(15.0)
 BAR_LABEL = "handle"
 TIP_BAR_AXIS = 1  # the UMI tip frame's y axis runs along the gap between its fingers (retarget.T_TIP_TCP)

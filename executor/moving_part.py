@@ -6,7 +6,8 @@ was. ``MovingPart`` is the leaf from the graph alone: a slab from the joint axis
 (executor.sweep's radius, DOOR_EDGE_MARGIN_M), from HANDLE_STANDOFF_M behind the grasp point LEAF_THICKNESS_M into
 the door, along the axis over the door's extent (planner.door_extent). ``box_at(opening)`` turns it about the
 axis (revolute) or slides it along it (prismatic: the drawer's front). The planner checks the arm's links (not
-the hand and fingers holding the handle) against it at the opening of every configuration of the grasp, pull,
+the hand and fingers holding the handle; the hand too where the pull lets a bar handle roll in the grip,
+executor.bar_grip) against it at the opening of every configuration of the grasp, pull,
 release and retreat (``executor.scene_collision.SceneCollision.part_clearance``).
 
 The closed leaf stays in the collision world: it lies behind the grasp point, where no link goes while the part

@@ -768,6 +768,10 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         return scene.clearance(q, ARM_LINKS).clearance_m >= -COARSE_SCENE_TOLERANCE_M
     failure: Unreachable | IKFailed | CollisionError | None = None
     shown_failure = None  # the last failure with the demonstrated orientation
+    held_whole = None  # the (path, fraction) a roll held the hand over entirely (a larger roll adds nothing)
+
+    def path_key(path, fraction):
+        return (id(path), float(fraction))
     retreats = (cfg.retreat_m,) + ((SHORT_RETREAT_M,) if cfg.retreat_m > SHORT_RETREAT_M else ())
     if tuple(span) != (0.0, 1.0):  # one stance's part: no shorter-opening fallbacks
         paths = [(path_span(pull_full, float(span[0]), float(span[1])), 1.0, float(span[1]) - float(span[0]))]
@@ -777,7 +781,8 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             paths.append((pull_kept, 1.0, 1.0 - added / art.range))
     # A bar along its hinge may turn between the pads: where the demonstrated orientation is out of reach, the same
     # path with the hand held while the door turns (executor.bar_grip), before a shorter opening.
-    rolls = (0.0,) + (GRIP_ROLLS_RAD if rolls_in_grip(el, art, grasp, pull_full[0]) else ())
+    # Only where the rolled hand can be checked against the leaf (the moving part needs the collision world).
+    rolls = (0.0,) + (GRIP_ROLLS_RAD if scene is not None and rolls_in_grip(el, art, grasp, pull_full[0]) else ())
     attempts = [(path, f, of, roll, r) for path, f, of in paths for roll in rolls for r in retreats]
     for path, truncate_fraction, fraction, roll, retreat_m in attempts:
         # A shorter pull (the first `fraction` of the opening) when the whole one is out of reach; a shorter
@@ -788,7 +793,11 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
         pull_tip = truncate_path(path, truncate_fraction)
         grip_roll = 0.0
         if roll > 0:
+            if held_whole == path_key(path, truncate_fraction):
+                continue  # a smaller roll already held the hand over this whole pull: the same path again
             pull_tip, grip_roll = rolled_pull(pull_tip, art, roll)
+            if grip_roll < roll:
+                held_whole = path_key(path, truncate_fraction)
         if grasp.mode == "hook":  # pushed along the articulation's line, not the tracked path
             pull_tip = hook_pull(pull_tip, art, spacing_m=cfg.spacing_m)
         tip = build_tip_path(pull_tip, pregrasp_m=cfg.pregrasp_m, retreat_m=retreat_m, spacing_m=cfg.spacing_m,

@@ -73,8 +73,13 @@ BASE_BODY_BOTTOM_M = 0.1
 # spheres' largest over-reach (5 cm), so that a body the spheres call clear by less is never nearer than they say.
 NARROW_PHASE_M = 0.05
 # Near (configuration, body) pairs whose hull points go into one distance query (_closest's pruned narrow phase):
-# a few, so that the pairs after them are dropped once one of them is found nearer than their bound.
+# a few, so that the pairs after them are dropped once one of them is found nearer than their bound (one pair is
+# ~1000 points, ~0.1 ms a query; 4 keeps the call overhead under a third of it).
 NARROW_BATCH = 4
+# The pruned narrow phase's bound on the scan's field, in voxels: a hull point read up to 2.2 mm (0.11 voxel) nearer
+# than its sphere's bound in the trilinear field near box corners and 1-2 voxel posts (a review's constructed
+# near-misses); this keeps twice that. Not a proof: the field's samples step by up to a voxel across a surface.
+FIELD_BOUND_MARGIN = 0.25
 # The nearest object named in a hit is looked for within this of the point [m]; beyond, the hit is on a surface
 # no object node holds (a counter, a wall).
 NEAREST_OBJECT_M = 0.10
@@ -210,7 +215,7 @@ class SceneCollision:
         surface), which the spheres over-reach by centimetres. Points in the floor band are the floor slab's.
         """
         return self._closest(q_arm, bodies, finger_width_m, lambda pts, k: surface_distance(self.world, pts),
-                             floor_band=True, gradient=True)
+                             floor_band=True, gradient=True, field=True)
 
     def part_clearance(self, q_arm: np.ndarray, openings: np.ndarray, part, bodies: tuple[str, ...] = ARM_LINKS
                        ) -> SceneHit:
@@ -221,7 +226,7 @@ class SceneCollision:
                              gradient=False)
 
     def _closest(self, q_arm, bodies, finger_width_m, distance, *, floor_band: bool, gradient: bool,
-                 prune: bool = True) -> SceneHit:
+                 field: bool = False, prune: bool = True) -> SceneHit:
         idx = self.index(bodies)
         centres, used, which, pos, rot = self._centres(q_arm, bodies, finger_width_m)  # (K, S, 3)
         K, S = centres.shape[:2]
@@ -237,12 +242,22 @@ class SceneCollision:
         if len(near):
             # The narrow phase: the near (configuration, body) pairs' hull points, nearest first by a lower bound
             # of their hull points' distance (their body's nearest sphere surface, the floor band's spheres
-            # included, less how far the hull lies outside its spheres), NARROW_BATCH pairs per query; a pair
-            # whose bound is no nearer than the nearest hull point found cannot be the closest and is not
-            # queried (prune=False: every pair, the same answer).
+            # included, less how far the hull lies outside its spheres, and for the scan's field less
+            # FIELD_BOUND_MARGIN voxels: its interpolation is not exactly 1-Lipschitz), NARROW_BATCH pairs per
+            # query; a pair whose bound is no nearer than the nearest hull point found is not queried. A pair
+            # whose spheres come near the grid's faces (where the field steps to its outside value) is always
+            # queried. prune=False: every near pair.
             names_b = [self.spheres.body_names[idx[which == b][0]] for b in range(len(used))]
             slack = np.array([self.spheres.hull_slack_m.get(n, 0.0) for n in names_b])
             lower = np.stack([d_all[:, which == b].min(axis=1) for b in range(len(used))], axis=1) - slack
+            if field:
+                h = self.world.voxel_size_m
+                lower -= FIELD_BOUND_MARGIN * h
+                reach = r + slack[which] + h  # (S,) how far a sphere's hull points may read the field
+                edge = np.any((centres - reach[None, :, None] < self.world.origin_m)
+                              | (centres + reach[None, :, None] > self.world.upper_m), axis=2)  # (K, S)
+                at_edge = np.stack([edge[:, which == b].any(axis=1) for b in range(len(used))], axis=1)
+                lower[at_edge] = -np.inf
             near = near[np.argsort(lower[near[:, 0], near[:, 1]], kind="stable")] if prune else near
             step = NARROW_BATCH if prune else len(near)
             for start in range(0, len(near), step):

@@ -37,7 +37,6 @@ TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
 CLEAR_M = 0.0
 PRUNE_SEED, PRUNE_TRIALS = 19, 12  # random straight joint paths about Q_HOME
 PRUNE_BASE_M = (-0.6, 0.1, 0.0)  # where the base stands for them (world = the chest's frame) [m]
-DEEP_M = 0.1  # a body this far inside the scene: its nearest point is one of many at the field's clipped depth
 MAX_HULL_SLACK_M = 0.005  # the spheres cover their hulls to within this (measured: 3.2 mm at most, link 4)
 CLEARANCE_TOL_M = 0.012  # the narrow phase's distance vs MuJoCo's mesh distance: half a voxel + hull sampling
 
@@ -130,27 +129,51 @@ def test_a_fast_move_is_sampled_finely_enough():
     assert np.linalg.norm(np.diff(c, axis=0), axis=2).max() <= SAMPLE_TRAVEL_M + one_step
 
 
-def test_the_pruned_narrow_phase_finds_the_same_closest_point():
+def _posts_world():
+    """Free space above a floor slab with 60 posts of 1-2 voxels (2 cm), seeded: corners everywhere, where the
+    trilinear field is least like a distance."""
+    from artisg.memory.collision_world import CollisionWorld, VoxelState
+
+    rng = np.random.default_rng(PRUNE_SEED)
+    lo, voxel = np.array([-1.0, -1.0, -0.1]), 0.02
+    shape = (100, 100, 85)
+    states = np.full(shape, VoxelState.FREE, np.uint8)
+    states[:, :, :5] = VoxelState.OCCUPIED
+    for _ in range(60):
+        i, j, k = rng.integers(10, 90), rng.integers(10, 90), rng.integers(20, 80)
+        states[i:i + rng.integers(1, 3), j:j + rng.integers(1, 3), k:k + rng.integers(1, 3)] = VoxelState.OCCUPIED
+    return CollisionWorld.from_states(lo, voxel, states)
+
+
+@pytest.mark.parametrize("world", ["chest and counter", "small posts"])
+def test_the_pruned_narrow_phase_finds_the_same_closest_point(world):
     """The narrow phase measures only the near (configuration, body) pairs whose bound could beat the nearest point
-    found (SceneCollision._closest): the same clearance, body and sample as measuring every near pair, over paths
-    that graze the chest and the counter, with the floor band in play (the hand down by the floor)."""
+    found (SceneCollision._closest): the same clearance, body and sample as measuring every near pair, over random
+    paths that graze and hit boxes or small posts, with the floor band in play."""
     from executor.scene_collision import REST_BODIES, surface_distance
 
-    scene = Planner().scene(_with_world(lone_drawer(), CHEST, COUNTER))
+    graph = _with_world(lone_drawer(), CHEST, COUNTER)
     T_world_base = np.eye(4)
-    T_world_base[:3, 3] = PRUNE_BASE_M  # the hand ~0.5 m out reaches the chest's front at x = 0: grazes and hits
+    if world == "small posts":
+        graph.collision_world = _posts_world()
+    else:
+        T_world_base[:3, 3] = PRUNE_BASE_M  # the hand ~0.5 m out reaches the chest's front at x = 0
+    scene = Planner().scene(graph)
     scene.set_base(T_world_base)
     rng = np.random.default_rng(PRUNE_SEED)
     t = np.linspace(0.0, 1.0, 400)[:, None]
     for trial in range(PRUNE_TRIALS):
-        q0, q1 = Q_HOME + rng.normal(0.0, 0.6, 7), Q_HOME + rng.normal(0.0, 0.6, 7)
+        q0, q1 = Q_HOME + rng.normal(0.0, 0.7, 7), Q_HOME + rng.normal(0.0, 0.7, 7)
         q = q0 + t * (q1 - q0)
         for bodies in (ARM_LINKS, REST_BODIES):
-            hits = [scene._closest(q, bodies, 0.08, lambda pts, k: surface_distance(scene.world, pts), floor_band=True,
-                                   gradient=True, prune=prune) for prune in (True, False)]
-            assert hits[0].clearance_m == hits[1].clearance_m, (trial, hits)
-            if hits[1].clearance_m > -DEEP_M:  # deeper, the field's clipped depth ties many points
-                assert (hits[0].body, hits[0].index) == (hits[1].body, hits[1].index), (trial, hits)
+            def closest(qs, prune):
+                return scene._closest(qs, bodies, 0.08, lambda pts, k: surface_distance(scene.world, pts),
+                                      floor_band=True, gradient=True, field=True, prune=prune)
+
+            pruned, every = closest(q, True), closest(q, False)
+            assert pruned.clearance_m == every.clearance_m, (trial, pruned, every)
+            # the sample it names holds that clearance (several may: a plateau of the field, a body deep inside)
+            assert closest(q[pruned.index:pruned.index + 1], False).clearance_m == every.clearance_m
 
 
 def test_every_hull_point_lies_within_its_slack_of_a_sphere():
