@@ -242,3 +242,23 @@ def ruckig_move(q0, q1, limit_scale: float):
             raise RuntimeError(f"ruckig failed: {result}")
     q, qd, qdd = (np.array(x) for x in zip(*rows))
     return q, qd, qdd
+
+
+# A rollout case's memory as the slower tests build it: a 30-frame scan, one 10 fps demonstration opened in 2 s.
+QUICK_SCAN_FRAMES = 30
+QUICK_DEMO_FPS = 10
+QUICK_OPEN_S = 2.0
+
+
+def quick_rollout_memory(index: int):
+    """(case, scene, graph) of development rollout case `index` (artisg.eval.rollouts.rollout_cases, seed 0) with
+    a quick memory of its element (QUICK_SCAN_FRAMES, QUICK_DEMO_FPS, QUICK_OPEN_S)."""
+    from artisg.eval.rollouts import rollout_cases
+    from artisg.sim.memory_builder import build_memory
+    from artisg.sim.scene import build_scene
+
+    case = rollout_cases(index + 1)[index]
+    scene = build_scene(case.family, seed=case.seed)
+    built = build_memory(scene, seed=case.seed, n_frames=QUICK_SCAN_FRAMES, elements=[case.element_id],
+                         demo_fps=QUICK_DEMO_FPS, open_duration_s=QUICK_OPEN_S, progress=False)
+    return case, scene, built.graph

@@ -12,6 +12,7 @@ from artisg.memory import Articulation, ElementNode
 from executor.bar_grip import GRIP_ROLLS_RAD, bar_direction, rolled_pull, rolls_in_grip
 from executor.ik import rotation_angle
 from executor.retarget import PINCH, hook_grasp
+from executor_scenarios import quick_rollout_memory
 
 HINGE_POINT = np.array([0.5, 1.4, 0.12])  # a dishwasher's bottom hinge [m, world]
 HINGE_AXIS = np.array([1.0, 0.0, 0.0])
@@ -120,15 +121,7 @@ FORCE_MAX_N = 30.0
 
 @pytest.fixture(scope="module")
 def oven():
-    from artisg.eval.rollouts import rollout_cases
-    from artisg.sim.memory_builder import build_memory
-    from artisg.sim.scene import build_scene
-
-    case = rollout_cases(OVEN_CASE + 1)[OVEN_CASE]
-    scene = build_scene(case.family, seed=case.seed)
-    built = build_memory(scene, seed=case.seed, n_frames=30, elements=[case.element_id], demo_fps=10,
-                         open_duration_s=2.0, progress=False)
-    return case, scene, built.graph
+    return quick_rollout_memory(OVEN_CASE)
 
 
 def test_an_oven_door_opens_further_with_the_bar_rolled_between_the_pads(oven, monkeypatch):

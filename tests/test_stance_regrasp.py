@@ -19,7 +19,7 @@ import pytest
 from artisg.sim.franka_world import FrankaSimWorld
 from executor.execute import START_SPEED_TOLERANCE, START_TOLERANCE_RAD
 from executor.joint_trajectory import JointTrajectory
-from executor_scenarios import WIDTH_OPEN, concat, hold, joint_move
+from executor_scenarios import WIDTH_OPEN, concat, hold, joint_move, quick_rollout_memory
 from robots.panda import Q_HOME
 
 # What the second stance met after the drive [rad, rad/s] (per joint, the largest).
@@ -184,15 +184,7 @@ def test_without_a_replanner_the_stance_refuses_and_says_why(drawer_scene):
 
 @pytest.fixture(scope="module")
 def fridge():
-    from artisg.eval.rollouts import rollout_cases
-    from artisg.sim.memory_builder import build_memory
-    from artisg.sim.scene import build_scene
-
-    case = rollout_cases(FRIDGE_CASE + 1)[FRIDGE_CASE]
-    scene = build_scene(case.family, seed=case.seed)
-    built = build_memory(scene, seed=case.seed, n_frames=30, elements=[case.element_id], demo_fps=10,
-                         open_duration_s=2.0, progress=False)
-    return case, scene, built.graph
+    return quick_rollout_memory(FRIDGE_CASE)
 
 
 def test_a_fridge_opens_when_the_drive_leaves_the_arm_swinging(fridge, monkeypatch):

@@ -12,7 +12,7 @@ from artisg.errors import InputError
 from executor.obstacles import ObstacleBox
 from executor.retarget import path_span
 from executor.stances import concat_reports, drive_clearance, drive_poses
-from executor_scenarios import concat as concat_segments
+from executor_scenarios import concat as concat_segments, quick_rollout_memory
 from robots.panda import Q_HOME
 
 POSE_TOL = 1e-9
@@ -113,15 +113,7 @@ def test_the_mobile_base_carries_the_held_arm_and_its_column():
 
 @pytest.fixture(scope="module")
 def fridge_memory():
-    from artisg.eval.rollouts import rollout_cases
-    from artisg.sim.memory_builder import build_memory
-    from artisg.sim.scene import build_scene
-
-    case = rollout_cases(FRIDGE_CASE + 1)[FRIDGE_CASE]
-    scene = build_scene(case.family, seed=case.seed)
-    built = build_memory(scene, seed=case.seed, n_frames=30, elements=[case.element_id], demo_fps=10,
-                         open_duration_s=2.0, progress=False)
-    return case, scene, built.graph
+    return quick_rollout_memory(FRIDGE_CASE)
 
 
 def test_a_fridge_door_no_single_stance_reaches_opens_from_two(fridge_memory):
