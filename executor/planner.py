@@ -38,7 +38,7 @@ from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_
                                path_span, pose_matrix, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.moving_part import MovingPart, moving_part
-from executor.scene_collision import ARM_LINKS, HAND_BODIES, REST_BODIES, SceneCollision, bodies_for
+from executor.scene_collision import ARM_LINKS, HAND_BODIES, HAND_CHECKED_STAGES, REST_BODIES, SceneCollision, bodies_for
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -60,6 +60,9 @@ DWELL_S = 1.0
 PULL_TCP_ACC_MPS2 = 0.5
 APPROACH_CLEARANCE_M = 0.0  # the joint-space approach/retreat may not bring a link into a box
 APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
+# The hand is checked against the scan outside the target's box grown by this [m] while it holds or nears the
+# element (hand_zone): a voxel, so that the target's own front readings stay inside; a neighbour beside it does not.
+HAND_ZONE_MARGIN_M = 0.02
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
 # line by more than this; then toppra times them along the IK'd line [m]. The pre-grasp slides the open
@@ -402,8 +405,20 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision |
     return None, err
 
 
+def hand_zone(graph: SceneGraph, el: ElementNode) -> ObstacleBox:
+    """The target object's box (its element's points included; world) grown by HAND_ZONE_MARGIN_M: where the hand, holding or about to hold the
+    element, is not checked against the scanned scene (its front, its handle, its closed leaf); everything else
+    the scan saw is (a neighbour whose front stands proud of the target's)."""
+    pts = graph.objects[el.parent_id].points
+    if len(el.points):  # a handle standing proud of what the object's points hold
+        pts = np.concatenate([pts, el.points])
+    box = box_from_points(el.parent_id, pts)
+    return ObstacleBox(box.object_id, box.T_world_box, box.half_extents_m + HAND_ZONE_MARGIN_M)
+
+
 def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice]], tip: TipPath,
-                         scene: SceneCollision | None = None, graph: SceneGraph | None = None) -> None:
+                         scene: SceneCollision | None = None, graph: SceneGraph | None = None,
+                         zone: ObstacleBox | None = None) -> None:
     """Raise CollisionError where a configuration of the IK path brings the arm within SELF_CLEARANCE_M of
     itself (self_collision: the pre-grasp and the retreat, from the release on, with the fingers open, the pull
     with them half open, closed on the handle; an open finger meets link 5 when the wrist folds), or a link
@@ -419,7 +434,10 @@ def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice
         if distance < 0.0:
             raise CollisionError(stage, distance, (geom, "floor"))
         if scene is not None:
-            hit = scene.path_clearance(q_path[sl], bodies_for(stage))
+            hits = [scene.path_clearance(q_path[sl], bodies_for(stage))]
+            if zone is not None and stage not in HAND_CHECKED_STAGES:
+                hits.append(scene.path_clearance(q_path[sl], HAND_BODIES, ignore=zone))
+            hit = min(hits, key=lambda h: h.clearance_m)
             if hit.clearance_m < SCENE_CLEARANCE_M:
                 raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph),
                                           point_world=hit.point_world)
@@ -570,13 +588,17 @@ def _scene_clear(scene: SceneCollision | None, seg: TimedSegment, stage: str) ->
     return scene is None or scene.path_clearance(seg.q, bodies_for(stage)).clearance_m >= SCENE_CLEARANCE_M
 
 
-def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = None) -> dict[str, float]:
+def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = None,
+                     zone: ObstacleBox | None = None) -> dict[str, float]:
     """Per timed move (name, TimedSegment, finger widths), the smallest clearance [m] of its checked bodies to the
-    scanned scene (bodies_for), sampled finely; SceneCollisionError where one comes closer than
-    SCENE_CLEARANCE_M."""
+    scanned scene (bodies_for), and of the hand outside `zone` (hand_zone) in the moves bodies_for leaves it out of,
+    sampled finely; SceneCollisionError where one comes closer than SCENE_CLEARANCE_M."""
     out = {}
     for name, seg, (w0, w1) in parts:
         hit = scene.path_clearance(seg.q, bodies_for(name), finger_width_m=min(w0, w1))
+        if zone is not None and name not in HAND_CHECKED_STAGES:
+            hand = scene.path_clearance(seg.q, HAND_BODIES, ignore=zone)
+            hit = hand if hand.clearance_m < hit.clearance_m else hit
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph),
                                       point_world=hit.point_world)
@@ -761,6 +783,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
     scene = planner.scene(graph, cfg)
     if scene is not None:
         from executor.scene_limit import SceneCollisionLimit
+    zone = None if scene is None else hand_zone(graph, el)
     base_clear = None if scene is None else (lambda xys, h: scene.base_clearance(xys, h) >= BASE_SCENE_CLEARANCE_M)
 
     def arm_clear(T_world_base: np.ndarray, q: np.ndarray) -> bool:
@@ -854,7 +877,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
                     if gap > IK_INTERP_TOL_M:  # a branch jump between two poses: this base's failure
                         stage, sl = next((name, sl) for name, sl in reversed(segments) if sl.start <= k_gap)
                         raise IKFailed(stage, k_gap - sl.start, gap, 0.0, IK_INTERP_TOL_M, cfg.rot_tol_rad)
-                    _check_arm_clearance(pm, track.q, segments, tip, scene, graph)
+                    _check_arm_clearance(pm, track.q, segments, tip, scene, graph, zone)
                     if part is not None:
                         _check_part(scene, part, track.q, part_openings, segments, graph, part_bodies(grip_roll))
                     # The pull is timed here: a joint path toppra cannot keep within the limits (a tight turn of
@@ -907,7 +930,7 @@ def plan_open(graph: SceneGraph, target: str, *, method: str = "memory", q_start
             parts.append(("stow", stow, (w_open, w_open)))
         except CollisionError:  # the opened door stands in the way: the arm stays where the retreat left it
             pass
-    clearance_m = {} if scene is None else scene_clearances(scene, parts, graph)
+    clearance_m = {} if scene is None else scene_clearances(scene, parts, graph, zone)
     if part is not None:  # the timed moves against the part as it opens
         clearance_m.update(_timed_part_clearances(scene, part, parts, pin_model, T_world_base, graph, clearance_m,
                                                   part_bodies(grip_roll)))

@@ -39,6 +39,8 @@ import numpy as np
 from artisg.memory import SceneGraph
 from artisg.memory.collision_world import CollisionWorld, VoxelState
 from executor.arm_spheres import ArmSpheres, panda_spheres
+from executor.moving_part import box_distance
+from executor.obstacles import ObstacleBox
 
 ARM_LINKS = tuple(f"panda_link{i}" for i in range(2, 8))
 HAND_BODIES = ("panda_hand",)
@@ -207,15 +209,17 @@ class SceneCollision:
         return p @ self.T_world_base[:3, :3].T + self.T_world_base[:3, 3]
 
     def clearance(self, q_arm: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
-                  finger_width_m: float | None = None) -> SceneHit:
+                  finger_width_m: float | None = None, ignore: ObstacleBox | None = None) -> SceneHit:
         """The closest approach of the named bodies to the scene over configurations (K, 7) (SceneHit).
 
         Broad phase: the bodies' spheres. Narrow phase, for every (configuration, body) whose spheres come within
         NARROW_PHASE_M of the scene: the body's hull points instead (their smallest distance to the measured
         surface), which the spheres over-reach by centimetres. Points in the floor band are the floor slab's.
+        ``ignore``: a box (world) whose inside does not count (the target the hand takes hold of): hull points in
+        it, and spheres wholly in it.
         """
         return self._closest(q_arm, bodies, finger_width_m, lambda pts, k: surface_distance(self.world, pts),
-                             floor_band=True, gradient=True, field=True)
+                             floor_band=True, gradient=True, field=True, ignore=ignore)
 
     def part_clearance(self, q_arm: np.ndarray, openings: np.ndarray, part, bodies: tuple[str, ...] = ARM_LINKS
                        ) -> SceneHit:
@@ -226,7 +230,7 @@ class SceneCollision:
                              gradient=False)
 
     def _closest(self, q_arm, bodies, finger_width_m, distance, *, floor_band: bool, gradient: bool,
-                 field: bool = False, prune: bool = True) -> SceneHit:
+                 field: bool = False, prune: bool = True, ignore: ObstacleBox | None = None) -> SceneHit:
         idx = self.index(bodies)
         centres, used, which, pos, rot = self._centres(q_arm, bodies, finger_width_m)  # (K, S, 3)
         K, S = centres.shape[:2]
@@ -236,6 +240,9 @@ class SceneCollision:
         d = d_all.copy()
         if floor_band:
             d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
+        if ignore is not None:  # a sphere wholly inside (its hull points too: their slack) cannot reach out
+            reach = r + np.array([self.spheres.hull_slack_m.get(self.spheres.body_names[i], 0.0) for i in idx])
+            d[box_distance(centres.reshape(-1, 3), ignore).reshape(K, S) < -reach] = np.inf
         per_body = np.stack([d[:, which == b].min(axis=1) for b in range(len(used))], axis=1)  # (K, B)
         best = (np.inf, "", np.zeros(3), 0)
         near = np.argwhere(per_body < NARROW_PHASE_M)  # (N, 2) (configuration, body)
@@ -272,6 +279,8 @@ class SceneCollision:
                 dist = distance(flat, ks)
                 if floor_band:
                     dist[flat[:, 2] < FLOOR_BAND_M] = np.inf
+                if ignore is not None:
+                    dist[box_distance(flat, ignore) < 0.0] = np.inf
                 at = 0
                 for (k, b), p in zip(batch, pts):
                     seg = dist[at:at + len(p)]
@@ -314,12 +323,12 @@ class SceneCollision:
         return np.union1d(pick, np.concatenate(extra)) if extra else pick
 
     def path_clearance(self, q: np.ndarray, bodies: tuple[str, ...] = ARM_LINKS,
-                       finger_width_m: float | None = None) -> SceneHit:
-        """The closest approach along a joint path (N, 7), sampled at ``path_samples``; ``SceneHit.index`` is the
-        sample's index in ``q``."""
+                       finger_width_m: float | None = None, ignore: ObstacleBox | None = None) -> SceneHit:
+        """The closest approach along a joint path (N, 7), sampled at ``path_samples`` (``ignore`` as
+        ``clearance``); ``SceneHit.index`` is the sample's index in ``q``."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         pick = self.path_samples(q, bodies)
-        hit = self.clearance(q[pick], bodies, finger_width_m)
+        hit = self.clearance(q[pick], bodies, finger_width_m, ignore)
         return SceneHit(hit.clearance_m, hit.body, hit.point_world, int(pick[hit.index]))
 
     def base_clearance(self, xy_world: np.ndarray, height_m: float) -> np.ndarray:

@@ -35,6 +35,7 @@ TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
 # Distance of the arm's meshes to the true box that counts as clear [m]: the planner keeps the measured surface
 # (voxel centres, 1 cm voxels here) at >= 0 with spheres that over-reach; the meshes stay clear of the true box.
 CLEAR_M = 0.0
+HAND_SHELF_Z_M = 0.45  # the low drawer's handle under the proud shelf [m]
 PRUNE_SEED, PRUNE_TRIALS = 19, 12  # random straight joint paths about Q_HOME
 PRUNE_BASE_M = (-0.6, 0.1, 0.0)  # where the base stands for them (world = the chest's frame) [m]
 MAX_HULL_SLACK_M = 0.005  # the spheres cover their hulls to within this (measured: 3.2 mm at most, link 4)
@@ -187,6 +188,35 @@ def test_every_hull_point_lies_within_its_slack_of_a_sphere():
         gap = np.linalg.norm(hull[:, None] - spheres.centres_body_m[mine][None], axis=2) - spheres.radii_m[mine]
         assert gap.min(axis=1).max() <= spheres.hull_slack_m[body] + 1e-12
         assert spheres.hull_slack_m[body] <= MAX_HULL_SLACK_M
+
+
+def true_hand_clearance(plan, lo, hi) -> float:
+    """Smallest distance [m] of the hand's collision meshes to the true box over the whole trajectory (MuJoCo)."""
+    pm = PlanningModel()
+    pm.set_obstacles([_box(lo, hi, "truth").in_frame(np.linalg.inv(plan.T_world_base))], floor_z_m=-10.0)
+    m = pm.model
+    hand = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name == "panda_hand"
+            and (m.geom_contype[g] or m.geom_conaffinity[g])]
+    return pm._nearest(plan.trajectory.q[::TRAJECTORY_STRIDE], [(g, int(pm.obstacle_geoms[0]), "truth") for g in hand])[0]
+
+
+def test_the_hand_at_the_handle_keeps_clear_of_what_stands_beside_the_target(monkeypatch):
+    """A shelf 6 cm above a low drawer's handle standing 10 cm proud of its front: the hand, whose fingers close
+    across the bar (its 20 cm along them), reaches 10 cm above the handle. Checked only outside the target's box
+    (planner.hand_zone) in the pre-grasp and the pull, it is refused there; before, the plan ran the hand 3.3 cm
+    into the shelf (a fresh rollout's hand met a fridge door standing proud beside a knob cabinet, 195 N)."""
+    shelf = ([-0.10, -0.8, HAND_SHELF_Z_M + 0.06], [0.45, 0.8, HAND_SHELF_Z_M + 0.11])
+    make = lambda: lone_drawer(handle_z=HAND_SHELF_Z_M)  # noqa: E731
+    chest = (CHEST[0], [CHEST[1][0], CHEST[1][1], make().objects["drawer_0"].points[:, 2].max()])
+    with pytest.raises(SceneCollisionError) as info:
+        plan_open(_with_world(make(), chest, shelf), "drawer")
+    assert info.value.pair[0] == "panda_hand" and info.value.stage == "pregrasp", str(info.value)
+    import executor.planner as planner
+
+    # Without the hand's check (its zone the whole room): the plan the planner made before.
+    monkeypatch.setattr(planner, "hand_zone", lambda graph, el: _box([-5, -5, -5], [5, 5, 5], "everything"))
+    old = plan_open(_with_world(make(), chest, shelf), "drawer")
+    assert true_hand_clearance(old, *shelf) < CLEAR_M
 
 
 def test_a_start_pose_with_a_finger_in_the_scene_is_refused():
