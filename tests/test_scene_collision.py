@@ -35,6 +35,8 @@ TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
 # Distance of the arm's meshes to the true box that counts as clear [m]: the planner keeps the measured surface
 # (voxel centres, 1 cm voxels here) at >= 0 with spheres that over-reach; the meshes stay clear of the true box.
 CLEAR_M = 0.0
+LONG_PATH_SAMPLES = 3000  # a timed pull's samples, all near the part
+PART_QUERY_PEAK_MB = 150  # every pair in one query (a (N, 4, 4) pose per hull point): 582 MB for this
 HAND_SHELF_Z_M = 0.45  # the low drawer's handle under the proud shelf [m]
 PRUNE_SEED, PRUNE_TRIALS = 19, 12  # random straight joint paths about Q_HOME
 PRUNE_BASE_M = (-0.6, 0.1, 0.0)  # where the base stands for them (world = the chest's frame) [m]
@@ -175,6 +177,35 @@ def test_the_pruned_narrow_phase_finds_the_same_closest_point(world):
             assert pruned.clearance_m == every.clearance_m, (trial, pruned, every)
             # the sample it names holds that clearance (several may: a plateau of the field, a body deep inside)
             assert closest(q[pruned.index:pruned.index + 1], False).clearance_m == every.clearance_m
+
+
+def test_the_narrow_phase_stays_small_over_a_long_path_held_near_the_part():
+    """A fresh rollout's timed pull, its rolled hand near the door leaf at every sample, put every sample's hull
+    points into one query against the moving part: 22 GB, and the kernel killed the run. The narrow phase asks
+    NARROW_BATCH pairs at a time: 3000 samples of a hand holding a handle 3 cm off a slab stay under PART_QUERY_PEAK_MB."""
+    import tracemalloc
+
+    from artisg.memory import Articulation
+    from executor.moving_part import MovingPart
+    from executor.scene_collision import HAND_BODIES
+
+    planner = Planner()
+    scene = planner.scene(_with_world(lone_drawer(), CHEST))
+    scene.set_base(np.eye(4))
+    T = planner.pin.tcp_pose(Q_HOME)
+    B = np.array(T)
+    B[:3, 3] = T[:3, 3] + 0.03 * T[:3, 2]  # a slab 3 cm past the TCP, across the approach (a leaf)
+    leaf = MovingPart(ObstacleBox("leaf", B, np.array([0.3, 0.3, 0.01])),
+                      Articulation("prismatic", B[:3, 3], T[:3, 2], 0.3))
+    q = Q_HOME + np.random.default_rng(PRUNE_SEED).normal(0.0, 0.003, (LONG_PATH_SAMPLES, 7))
+    tracemalloc.start()
+    try:
+        hit = scene.part_clearance(q, np.zeros(len(q)), leaf, ARM_LINKS + HAND_BODIES)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert hit.body == "panda_hand" and 0.0 < hit.clearance_m < 0.1
+    assert peak < PART_QUERY_PEAK_MB * 1e6, f"{peak / 1e6:.0f} MB"
 
 
 def test_every_hull_point_lies_within_its_slack_of_a_sphere():
