@@ -8,8 +8,9 @@ and what it never saw (unknown voxels) counts as occupied, as MoveIt's octomap t
 Which bodies are checked where (``bodies_for``):
 - links 2..7 in every move, as against the boxes: they stay clear of the target too, whose handle the hand
   holds at least a hand's length in front of them;
-- the hand only in the approach and the stow, the moves that end or start a pre-grasp back-off away from the
-  target (in the pre-grasp, grasp, pull, release and retreat it is at the handle). Not the fingers: their
+- the hand in the approach and the stow, the moves that end or start a pre-grasp back-off away from the
+  target; in the pre-grasp, grasp, pull, release and retreat, where it is at the handle, only outside the
+  target's box (``clearance``'s ``ignore``; executor.planner.hand_zone). Not the fingers: their
   spheres are small, and in the approach they swing past the target's front (a rollout's
   approach ended with a finger's sphere 2 mm into the drawer it was about to open; they reach 1.4 cm past
   the fingers). The start pose (planner.clear_start) and a stowed arm driven between two stances are checked
@@ -48,7 +49,7 @@ FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
 # An arm at rest (a start pose, the arm stowed for a drive, the stow folding it back) is checked whole, fingers open.
 REST_BODIES = ARM_LINKS + HAND_BODIES + FINGER_BODIES
 BASE_BODIES = ("panda_link0", "panda_link1")
-# The hand is checked against the scene in these moves only (module docstring).
+# The hand is checked against the whole scene in these moves, elsewhere outside the target only (module docstring).
 HAND_CHECKED_STAGES = ("approach", "stow")
 # Spheres whose lowest point is within this of the floor are the floor slab's to judge [m]: the scan's floor
 # readings fill the voxel layer on it (2 cm), and noise puts some a voxel higher.
