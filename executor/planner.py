@@ -63,6 +63,9 @@ APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 # The hand is checked against the scan outside the target's box grown by this [m] while it holds or nears the
 # element (hand_zone): a voxel, so that the target's own front readings stay inside; a neighbour beside it does not.
 HAND_ZONE_MARGIN_M = 0.02
+# ... and keeps this far from it [m]: half a voxel, where a reading's true surface may lie (the IK keeps the links
+# 1 cm off; nothing steers the hand): a pantry's knob cabinet plan passed 0.3 mm from a fridge door and struck it.
+HAND_SCENE_CLEARANCE_M = 0.01
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
 # line by more than this; then toppra times them along the IK'd line [m]. The pre-grasp slides the open
@@ -434,13 +437,13 @@ def _check_arm_clearance(pm, q_path: np.ndarray, segments: list[tuple[str, slice
         if distance < 0.0:
             raise CollisionError(stage, distance, (geom, "floor"))
         if scene is not None:
-            hits = [scene.path_clearance(q_path[sl], bodies_for(stage))]
+            checks = [(scene.path_clearance(q_path[sl], bodies_for(stage)), SCENE_CLEARANCE_M)]
             if zone is not None and stage not in HAND_CHECKED_STAGES:
-                hits.append(scene.path_clearance(q_path[sl], HAND_BODIES, ignore=zone))
-            hit = min(hits, key=lambda h: h.clearance_m)
-            if hit.clearance_m < SCENE_CLEARANCE_M:
-                raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph),
-                                          point_world=hit.point_world)
+                checks.append((scene.path_clearance(q_path[sl], HAND_BODIES, ignore=zone), HAND_SCENE_CLEARANCE_M))
+            for hit, least in checks:
+                if hit.clearance_m < least:
+                    raise SceneCollisionError(stage, hit.clearance_m, hit.body, hit.describe(graph),
+                                              point_world=hit.point_world)
 
 
 def _move_clearance(pm, seg: TimedSegment) -> tuple[float, str, str]:
@@ -598,6 +601,9 @@ def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = No
         hit = scene.path_clearance(seg.q, bodies_for(name), finger_width_m=min(w0, w1))
         if zone is not None and name not in HAND_CHECKED_STAGES:
             hand = scene.path_clearance(seg.q, HAND_BODIES, ignore=zone)
+            if hand.clearance_m < HAND_SCENE_CLEARANCE_M:
+                raise SceneCollisionError(name, hand.clearance_m, hand.body, hand.describe(graph),
+                                          point_world=hand.point_world)
             hit = hand if hand.clearance_m < hit.clearance_m else hit
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph),

@@ -250,15 +250,22 @@ QUICK_DEMO_FPS = 10
 QUICK_OPEN_S = 2.0
 
 
-def quick_rollout_memory(index: int):
-    """(case, scene, graph) of development rollout case `index` (artisg.eval.rollouts.rollout_cases, seed 0) with
-    a quick memory of its element (QUICK_SCAN_FRAMES, QUICK_DEMO_FPS, QUICK_OPEN_S)."""
-    from artisg.eval.rollouts import rollout_cases
+def quick_memory(family: str, seed: int, element_id: str):
+    """(scene, graph): the scene `family` of `seed` and a quick memory of one element (QUICK_SCAN_FRAMES,
+    QUICK_DEMO_FPS, QUICK_OPEN_S)."""
     from artisg.sim.memory_builder import build_memory
     from artisg.sim.scene import build_scene
 
-    case = rollout_cases(index + 1)[index]
-    scene = build_scene(case.family, seed=case.seed)
-    built = build_memory(scene, seed=case.seed, n_frames=QUICK_SCAN_FRAMES, elements=[case.element_id],
+    scene = build_scene(family, seed=seed)
+    built = build_memory(scene, seed=seed, n_frames=QUICK_SCAN_FRAMES, elements=[element_id],
                          demo_fps=QUICK_DEMO_FPS, open_duration_s=QUICK_OPEN_S, progress=False)
-    return case, scene, built.graph
+    return scene, built.graph
+
+
+def quick_rollout_memory(index: int):
+    """(case, scene, graph) of development rollout case `index` (artisg.eval.rollouts.rollout_cases, seed 0) with
+    a quick memory of its element (quick_memory)."""
+    from artisg.eval.rollouts import rollout_cases
+
+    case = rollout_cases(index + 1)[index]
+    return (case, *quick_memory(case.family, case.seed, case.element_id))

@@ -37,6 +37,7 @@ TRAJECTORY_STRIDE = 5  # the executed 1 kHz trajectory checked every 5 ms
 CLEAR_M = 0.0
 LONG_PATH_SAMPLES = 3000  # a timed pull's samples, all near the part
 PART_QUERY_PEAK_MB = 150  # every pair in one query (a (N, 4, 4) pose per hull point): 582 MB for this
+KNOB_BESIDE_FRIDGE_SEED = 98  # a development pantry whose knob cabinet stands beside the fridge
 HAND_SHELF_Z_M = 0.45  # the low drawer's handle under the proud shelf [m]
 PRUNE_SEED, PRUNE_TRIALS = 19, 12  # random straight joint paths about Q_HOME
 PRUNE_BASE_M = (-0.6, 0.1, 0.0)  # where the base stands for them (world = the chest's frame) [m]
@@ -248,6 +249,21 @@ def test_the_hand_at_the_handle_keeps_clear_of_what_stands_beside_the_target(mon
     monkeypatch.setattr(planner, "hand_zone", lambda graph, el: _box([-5, -5, -5], [5, 5, 5], "everything"))
     old = plan_open(_with_world(make(), chest, shelf), "drawer")
     assert true_hand_clearance(old, *shelf) < CLEAR_M
+
+
+def test_a_knob_cabinet_beside_a_fridge_is_refused_not_struck():
+    """Development pantry of seed 98: a knob cabinet 18 cm wide beside a fridge whose door stands proud of it. Its
+    plan took the hand 0.3 mm past the fridge door's scanned surface in the pre-grasp, and the hand struck the door
+    (117.5 N); planned keeping the hand half a voxel off what stands beside the target (HAND_SCENE_CLEARANCE_M),
+    it is refused at planning, naming the hand and the fridge."""
+    from executor.stances import plan_open_in_stances
+    from executor_scenarios import quick_memory
+
+    _, graph = quick_memory("pantry", KNOB_BESIDE_FRIDGE_SEED, "cabinet_0/knob_0")
+    element = next(el.id for el in graph.elements.values() if el.trajectory is not None)
+    with pytest.raises(SceneCollisionError) as info:
+        plan_open_in_stances(graph, "cabinet", element_id=element)
+    assert info.value.pair[0] == "panda_hand" and "refrigerator" in str(info.value), str(info.value)
 
 
 def test_a_start_pose_with_a_finger_in_the_scene_is_refused():
