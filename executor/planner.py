@@ -63,8 +63,10 @@ APPROACH_SPACING_M = 0.02  # TCP waypoint spacing of a Cartesian approach [m]
 # The hand is checked against the scan outside the target's box grown by this [m] while it holds or nears the
 # element (hand_zone): a voxel, so that the target's own front readings stay inside; a neighbour beside it does not.
 HAND_ZONE_MARGIN_M = 0.02
-# ... and keeps this far from it [m]: half a voxel, where a reading's true surface may lie (the IK keeps the links
-# 1 cm off; nothing steers the hand): a pantry's knob cabinet plan passed 0.3 mm from a fridge door and struck it.
+# ... and keeps this far from it at the IK's poses [m] (a base whose hand comes nearer is dropped; the timed moves
+# between them keep SCENE_CLEARANCE_M): half a voxel, where a reading's true surface may lie (the IK keeps the
+# links 1 cm off; nothing steers the hand): a pantry's knob cabinet plan passed 0.3 mm from a fridge door and
+# struck it.
 HAND_SCENE_CLEARANCE_M = 0.01
 CLEARANCE_SAMPLE_S = 0.025  # configurations of a joint-space move checked for collision, every [s]
 # Pre-grasp and retreat lines are ruckig moves between their ends unless the TCP would leave the straight
@@ -599,11 +601,8 @@ def scene_clearances(scene: SceneCollision, parts, graph: SceneGraph | None = No
     out = {}
     for name, seg, (w0, w1) in parts:
         hit = scene.path_clearance(seg.q, bodies_for(name), finger_width_m=min(w0, w1))
-        if zone is not None and name not in HAND_CHECKED_STAGES:
+        if zone is not None and name not in HAND_CHECKED_STAGES:  # the IK poses kept it HAND_SCENE_CLEARANCE_M off
             hand = scene.path_clearance(seg.q, HAND_BODIES, ignore=zone)
-            if hand.clearance_m < HAND_SCENE_CLEARANCE_M:
-                raise SceneCollisionError(name, hand.clearance_m, hand.body, hand.describe(graph),
-                                          point_world=hand.point_world)
             hit = hand if hand.clearance_m < hit.clearance_m else hit
         if hit.clearance_m < SCENE_CLEARANCE_M:
             raise SceneCollisionError(name, hit.clearance_m, hit.body, hit.describe(graph),
