@@ -38,7 +38,8 @@ from executor.retarget import (GRIPPER_OPEN_M, PATH_SPACING_M, PREGRASP_BACKOFF_
                                path_span, pose_matrix, pull_path, truncate_path)
 from executor.retrieve import METHOD_REQUIREMENT, Retrieval, retrieve_element, usable
 from executor.moving_part import MovingPart, moving_part
-from executor.scene_collision import ARM_LINKS, HAND_BODIES, HAND_CHECKED_STAGES, REST_BODIES, SceneCollision, bodies_for
+from executor.scene_collision import (ARM_LINKS, HAND_BODIES, HAND_CHECKED_STAGES, REST_BODIES, SceneCollision,
+                                      bodies_for)
 from executor.sweep import DoorSweep, door_axial_extent, door_sweep_points
 from executor.timing import (DT_S, MAX_TCP_SPEED_MPS, SAFETY_FACTOR, TimedSegment, assemble, dwell, point_to_point,
                              time_path)
@@ -411,9 +412,9 @@ def clear_start(pm, start_poses: tuple[np.ndarray, ...], scene: SceneCollision |
 
 
 def hand_zone(graph: SceneGraph, el: ElementNode) -> ObstacleBox:
-    """The target object's box (its element's points included; world) grown by HAND_ZONE_MARGIN_M: where the hand, holding or about to hold the
-    element, is not checked against the scanned scene (its front, its handle, its closed leaf); everything else
-    the scan saw is (a neighbour whose front stands proud of the target's)."""
+    """The target object's box (its element's points included; world) grown by HAND_ZONE_MARGIN_M: where the
+    hand, holding or about to hold the element, is not checked against the scanned scene (its front, its handle,
+    its closed leaf); everything else the scan saw is (a neighbour whose front stands proud of the target's)."""
     pts = graph.objects[el.parent_id].points
     if len(el.points):  # a handle standing proud of what the object's points hold
         pts = np.concatenate([pts, el.points])

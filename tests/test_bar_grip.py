@@ -47,7 +47,8 @@ def bar_points(direction, length_m: float = 0.4, radius_m: float = 0.008, n: int
     up = np.cross(d, side)
     s = rng.uniform(-0.5, 0.5, n) * length_m
     phi = rng.uniform(-0.5 * np.pi, 0.5 * np.pi, n)  # the half the scan sees
-    return np.array([0.5, 1.3, 0.75]) + np.outer(s, d) + radius_m * (np.outer(np.cos(phi), side) + np.outer(np.sin(phi), up))
+    around = np.outer(np.cos(phi), side) + np.outer(np.sin(phi), up)
+    return np.array([0.5, 1.3, 0.75]) + np.outer(s, d) + radius_m * around
 
 
 def element(points, label: str = "handle") -> ElementNode:

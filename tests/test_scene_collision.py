@@ -183,7 +183,8 @@ def test_the_pruned_narrow_phase_finds_the_same_closest_point(world):
 def test_the_narrow_phase_stays_small_over_a_long_path_held_near_the_part():
     """A fresh rollout's timed pull, its rolled hand near the door leaf at every sample, put every sample's hull
     points into one query against the moving part: 22 GB, and the kernel killed the run. The narrow phase asks
-    NARROW_BATCH pairs at a time: 3000 samples of a hand holding a handle 3 cm off a slab stay under PART_QUERY_PEAK_MB."""
+    NARROW_BATCH pairs at a time: 3000 samples of a hand holding a handle 3 cm off a slab stay under
+    PART_QUERY_PEAK_MB."""
     import tracemalloc
 
     from artisg.memory import Articulation
@@ -229,7 +230,8 @@ def true_hand_clearance(plan, lo, hi) -> float:
     m = pm.model
     hand = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name == "panda_hand"
             and (m.geom_contype[g] or m.geom_conaffinity[g])]
-    return pm._nearest(plan.trajectory.q[::TRAJECTORY_STRIDE], [(g, int(pm.obstacle_geoms[0]), "truth") for g in hand])[0]
+    pairs = [(g, int(pm.obstacle_geoms[0]), "truth") for g in hand]
+    return pm._nearest(plan.trajectory.q[::TRAJECTORY_STRIDE], pairs)[0]
 
 
 def test_the_hand_at_the_handle_keeps_clear_of_what_stands_beside_the_target(monkeypatch):
