@@ -238,13 +238,18 @@ class SceneCollision:
         r = self.spheres.radii_m[idx]
         k_of = np.repeat(np.arange(K), S)
         d_all = distance(centres.reshape(-1, 3), k_of).reshape(K, S) - r
+        names_b = [self.spheres.body_names[idx[which == b][0]] for b in range(len(used))]
+        slack = np.array([self.spheres.hull_slack_m.get(n, 0.0) for n in names_b])  # (B,) [m]
+
+        def over_bodies(values, reduce=np.min):  # (K, S) -> (K, B), over each body's spheres
+            return np.stack([reduce(values[:, which == b], axis=1) for b in range(len(used))], axis=1)
+
         d = d_all.copy()
         if floor_band:
             d[centres[..., 2] - r < FLOOR_BAND_M] = np.inf
         if ignore is not None:  # a sphere wholly inside (its hull points too: their slack) cannot reach out
-            reach = r + np.array([self.spheres.hull_slack_m.get(self.spheres.body_names[i], 0.0) for i in idx])
-            d[box_distance(centres.reshape(-1, 3), ignore).reshape(K, S) < -reach] = np.inf
-        per_body = np.stack([d[:, which == b].min(axis=1) for b in range(len(used))], axis=1)  # (K, B)
+            d[box_distance(centres.reshape(-1, 3), ignore).reshape(K, S) < -(r + slack[which])] = np.inf
+        per_body = over_bodies(d)  # (K, B)
         best = (np.inf, "", np.zeros(3), 0)
         near = np.argwhere(per_body < NARROW_PHASE_M)  # (N, 2) (configuration, body)
         if len(near):
@@ -255,17 +260,14 @@ class SceneCollision:
             # query; a pair whose bound is no nearer than the nearest hull point found is not queried. A pair
             # whose spheres come near the grid's faces (where the field steps to its outside value) is always
             # queried. prune=False: every near pair.
-            names_b = [self.spheres.body_names[idx[which == b][0]] for b in range(len(used))]
-            slack = np.array([self.spheres.hull_slack_m.get(n, 0.0) for n in names_b])
-            lower = np.stack([d_all[:, which == b].min(axis=1) for b in range(len(used))], axis=1) - slack
+            lower = over_bodies(d_all) - slack
             if field:
                 h = self.world.voxel_size_m
                 lower -= FIELD_BOUND_MARGIN * h
                 reach = r + slack[which] + h  # (S,) how far a sphere's hull points may read the field
                 edge = np.any((centres - reach[None, :, None] < self.world.origin_m)
                               | (centres + reach[None, :, None] > self.world.upper_m), axis=2)  # (K, S)
-                at_edge = np.stack([edge[:, which == b].any(axis=1) for b in range(len(used))], axis=1)
-                lower[at_edge] = -np.inf
+                lower[over_bodies(edge, np.any)] = -np.inf
             near = near[np.argsort(lower[near[:, 0], near[:, 1]], kind="stable")] if prune else near
             step = NARROW_BATCH if prune else len(near)
             for start in range(0, len(near), step):
